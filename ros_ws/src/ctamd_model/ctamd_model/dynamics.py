@@ -1,0 +1,120 @@
+"""Torque maps, forward and inverse dynamics of the CTAMD (DESIGN.md §2).
+
+    J_eq·θ̈m = T_c(θe) + Kt·I·f_e(θe) + T_d
+    L·dI/dt  = V − R·I − Kt·f_e(θe)·θ̇m          (back-EMF)
+
+with T_c = Kc·f_c(θe) (default f_c = −sin 2θe) and f_e default sin θe.
+All functions broadcast over arrays (samples × valves).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinematics import theta_e
+from .params import ActuatorParams
+
+
+def cogging_torque(p: ActuatorParams, theta_m):
+    """T_c, N·m (the valve 'spring')."""
+    return p.Kc * p.cogging_shape(theta_e(p, theta_m))
+
+
+def cogging_potential(p: ActuatorParams, theta_m):
+    """U with dU/dθm = −T_c, J (zero-point arbitrary but fixed)."""
+    return -p.Kc * p.cogging_shape.antiderivative(theta_e(p, theta_m)) / p.pole_pairs
+
+
+def cogging_stiffness(p: ActuatorParams, theta_m):
+    """k = −dT_c/dθm, N·m/rad (positive at the mid-stroke detent)."""
+    return -p.Kc * p.pole_pairs * p.cogging_shape.derivative(theta_e(p, theta_m))
+
+
+def torque_factor(p: ActuatorParams, theta_m):
+    """Kt·f_e(θe): electrical torque per ampere and back-EMF per rad/s."""
+    return p.Kt * p.electrical_shape(theta_e(p, theta_m))
+
+
+def electrical_torque(p: ActuatorParams, theta_m, current):
+    return torque_factor(p, theta_m) * np.asarray(current, dtype=float)
+
+
+def state_derivative(p: ActuatorParams, theta_m, omega_m, current, voltage, disturbance_torque=0.0):
+    """d/dt of (θm, ωm, I) for the applied voltage and a disturbance torque."""
+    k = torque_factor(p, theta_m)
+    alpha = (cogging_torque(p, theta_m) + k * current + disturbance_torque) / p.J_eq
+    didt = (voltage - p.R * current - k * omega_m) / p.L
+    return np.asarray(omega_m, dtype=float), alpha, didt
+
+
+def mechanical_energy(p: ActuatorParams, theta_m, omega_m):
+    """Kinetic plus cogging potential energy, J (conserved by the unforced swing)."""
+    return 0.5 * p.J_eq * np.asarray(omega_m) ** 2 + cogging_potential(p, theta_m)
+
+
+# Below this |f_e| the motor has (almost) no torque: the inverse model is singular.
+SINGULAR_BAND = np.sin(np.deg2rad(2.0))
+
+
+@dataclass
+class InverseResult:
+    current: np.ndarray          # A
+    voltage: np.ndarray          # V
+    didt: np.ndarray             # A/s
+    singular: np.ndarray         # bool mask of samples in the singular band
+    singular_residual: float     # N·m, worst torque the motor would owe inside the band
+
+
+def inverse_current(p: ActuatorParams, theta_m, alpha_m, disturbance_torque=0.0, band=SINGULAR_BAND):
+    """I = (J_eq·θ̈m − T_c − T_d)/(Kt·f_e), with the mid-stroke singularity handled.
+
+    Where |f_e(θe)| < ``band`` (about ±2° el round mid-stroke) the division is
+    ill-posed: a finite current exists only if the numerator vanishes there
+    (the cogging alone supplies J_eq·θ̈m).  Inside the band the current is
+    bridged linearly between the nearest samples outside it (along the first
+    axis, the time axis), and the worst numerator inside the band is returned
+    as ``residual`` (N·m): callers must reject a trajectory whose residual is
+    not ~0, because no finite current can follow it.
+    Returns (current, singular_mask, residual).
+    """
+    theta_m = np.asarray(theta_m, dtype=float)
+    need = p.J_eq * np.asarray(alpha_m, dtype=float) - cogging_torque(p, theta_m) - disturbance_torque
+    need = np.broadcast_to(need, np.broadcast_shapes(need.shape, theta_m.shape))
+    fe = p.electrical_shape(theta_e(p, theta_m))
+    fe = np.broadcast_to(fe, need.shape)
+    singular = np.abs(fe) < band
+    with np.errstate(divide='ignore', invalid='ignore'):
+        current = np.where(singular, np.nan, need / (p.Kt * np.where(singular, 1.0, fe)))
+    residual = float(np.max(np.abs(need[singular]))) if singular.any() else 0.0
+    if singular.any():
+        current = _bridge_nans(current)
+    return current, singular, residual
+
+
+def _bridge_nans(a):
+    """Linear interpolation over NaN runs along axis 0 (index as abscissa)."""
+    a = np.array(a, dtype=float)
+    flat = a.reshape(a.shape[0], -1)
+    idx = np.arange(flat.shape[0])
+    for j in range(flat.shape[1]):
+        col = flat[:, j]
+        bad = np.isnan(col)
+        if bad.all():
+            col[:] = 0.0
+        elif bad.any():
+            col[bad] = np.interp(idx[bad], idx[~bad], col[~bad])
+    return flat.reshape(a.shape)
+
+
+def inverse_dynamics(p: ActuatorParams, t, theta_m, omega_m, alpha_m, disturbance_torque=0.0,
+                     band=SINGULAR_BAND) -> InverseResult:
+    """Current and voltage a sampled trajectory needs (time along axis 0).
+
+    V = R·I + L·dI/dt + Kt·f_e·θ̇m; dI/dt by second-order finite differences.
+    """
+    t = np.asarray(t, dtype=float)
+    current, singular, residual = inverse_current(p, theta_m, alpha_m, disturbance_torque, band)
+    didt = np.gradient(current, t, axis=0)
+    voltage = p.R * current + p.L * didt + torque_factor(p, theta_m) * np.asarray(omega_m, dtype=float)
+    return InverseResult(current, voltage, didt, singular, residual)
