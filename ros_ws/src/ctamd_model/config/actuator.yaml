@@ -17,7 +17,7 @@ actuator:
   # cogging_shape: {kind: table, angle_e_deg: [-180, -135, ...], value: [0.0, 1.0, ...]}
 drive:
   bus_voltage: 24.0     # V
-  current_limit: 60.0   # A peak
+  current_limit: 100.0  # A peak
   topology: h_bridge    # h_bridge | asymmetric_half_bridge | single_switch
   current_sign: -1      # the sign one-sign topologies carry
   clamp_voltage: 24.0   # V, single-switch turn-off clamp

@@ -63,7 +63,7 @@ class InverseResult:
     voltage: np.ndarray          # V
     didt: np.ndarray             # A/s
     singular: np.ndarray         # bool mask of samples in the singular band
-    singular_residual: float     # N·m, worst torque the motor would owe inside the band
+    singular_residual: float     # N·m, torque the motor would owe where f_e = 0 (must be ≈ 0)
 
 
 def inverse_current(p: ActuatorParams, theta_m, alpha_m, disturbance_torque=0.0, band=SINGULAR_BAND):
@@ -73,7 +73,7 @@ def inverse_current(p: ActuatorParams, theta_m, alpha_m, disturbance_torque=0.0,
     ill-posed: a finite current exists only if the numerator vanishes there
     (the cogging alone supplies J_eq·θ̈m).  Inside the band the current is
     bridged linearly between the nearest samples outside it (along the first
-    axis, the time axis), and the worst numerator inside the band is returned
+    axis, the time axis), and the numerator extrapolated to f_e = 0 is returned
     as ``residual`` (N·m): callers must reject a trajectory whose residual is
     not ~0, because no finite current can follow it.
     Returns (current, singular_mask, residual).
@@ -86,10 +86,32 @@ def inverse_current(p: ActuatorParams, theta_m, alpha_m, disturbance_torque=0.0,
     singular = np.abs(fe) < band
     with np.errstate(divide='ignore', invalid='ignore'):
         current = np.where(singular, np.nan, need / (p.Kt * np.where(singular, 1.0, fe)))
-    residual = float(np.max(np.abs(need[singular]))) if singular.any() else 0.0
+    residual = _residual_at_zero(need, fe, singular)
     if singular.any():
         current = _bridge_nans(current)
     return current, singular, residual
+
+
+def _residual_at_zero(need, fe, singular):
+    """Torque owed where f_e = 0: intercept of a line fit need ≈ a + b·f_e in the band.
+
+    A feasible trajectory has need ∝ f_e there (a ≈ 0); the intercept is the
+    torque the motor cannot give, i.e. the trajectory's infinite-current defect.
+    """
+    worst = 0.0
+    n2 = need.reshape(need.shape[0], -1)
+    f2 = fe.reshape(fe.shape[0], -1)
+    s2 = singular.reshape(singular.shape[0], -1)
+    for j in range(n2.shape[1]):
+        m = s2[:, j]
+        if not m.any():
+            continue
+        if np.ptp(f2[m, j]) > 0:
+            b, a = np.polyfit(f2[m, j], n2[m, j], 1)
+        else:
+            a = n2[m, j].mean()
+        worst = max(worst, abs(float(a)))
+    return worst
 
 
 def _bridge_nans(a):

@@ -167,7 +167,7 @@ class DriveParams:
     """
 
     bus_voltage: float = 24.0       # V
-    current_limit: float = 60.0     # A, peak
+    current_limit: float = 100.0    # A, peak
     topology: str = 'h_bridge'
     current_sign: int = -1          # allowed sign for one-sign topologies
     clamp_voltage: float = 24.0     # V, single switch turn-off clamp
