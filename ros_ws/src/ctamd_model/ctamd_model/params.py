@@ -257,7 +257,12 @@ class SuiteParams:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> 'SuiteParams':
-        """Load a YAML file with optional top-level keys actuator/drive/limits."""
+        """Load a YAML file with optional top-level keys actuator/drive/limits.
+
+        A ROS 2 parameter file works too: the model is then the ``model``
+        mapping of the ``/**`` (all nodes) section, so one engine YAML can
+        carry the node parameters and the model they share.
+        """
         path = Path(path)
         try:
             doc = yaml.safe_load(path.read_text())
@@ -265,6 +270,8 @@ class SuiteParams:
             raise ParameterError(f'cannot read parameter file {path}: {e}') from e
         except yaml.YAMLError as e:
             raise ParameterError(f'parameter file {path} is not valid YAML: {e}') from e
+        if isinstance(doc, dict) and '/**' in doc:
+            doc = (doc['/**'] or {}).get('ros__parameters', {}).get('model')
         try:
             return cls.from_dict(doc)
         except ParameterError as e:

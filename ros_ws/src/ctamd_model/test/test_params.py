@@ -89,3 +89,13 @@ def test_table_shape_validation():
     narrow = {'kind': 'table', 'angle_e_deg': [-45, 0, 45, 60], 'value': [0, 1, 0, 1]}
     with pytest.raises(ParameterError, match='cover the stroke'):
         ActuatorParams.from_dict({'cogging_shape': narrow})
+
+
+def test_model_section_of_a_ros_parameter_file(tmp_path):
+    f = tmp_path / 'engine.yaml'
+    f.write_text(
+        '/**:\n  ros__parameters:\n    use_sim_time: true\n'
+        '    model:\n      actuator: {Kc: 1.3}\n      drive: {bus_voltage: 36.0}\n'
+        'planner:\n  ros__parameters: {method: nelder_mead}\n')
+    s = SuiteParams.from_yaml(f)
+    assert s.actuator.Kc == 1.3 and s.drive.bus_voltage == 36.0 and s.limits == ValveLimits()
