@@ -1,0 +1,83 @@
+"""``ros2 run ctamd_bringup speed_profile``: play an engine-speed profile.
+
+Publishes ctamd_interfaces/EngineCommand on ``engine/command`` every
+``period_s`` of simulated time, following the profile (see
+:mod:`ctamd_bringup.profile`); time starts at the first /clock tick.  When
+the profile ends (plus ``hold_after_s``) the node exits with code 0, which
+is how the supervisor knows a run is complete.
+
+Parameters: profile (a YAML path or "RPM:S,RPM~S,..."), period_s, hold_after_s.
+"""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from ctamd_interfaces.msg import EngineCommand
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from .profile import ProfileError, SpeedProfile
+
+
+class ProfilePlayer(Node):
+    def __init__(self):
+        super().__init__('speed_profile')
+        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
+        self.declare_parameter('profile', '3000:0.1', d('YAML file or "RPM:S" holds and "RPM~S" ramps, comma-separated'))
+        self.declare_parameter('period_s', 0.001, d('simulated seconds between commands'))
+        self.declare_parameter('hold_after_s', 0.0, d('simulated seconds to keep the last speed after the profile'))
+        self.profile = SpeedProfile.load(self.get_parameter('profile').value)
+        self.end = self.profile.duration + float(self.get_parameter('hold_after_s').value)
+        # Reliable and latched: a driver or sim that starts late still gets the speed.
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub = self.create_publisher(EngineCommand, 'engine/command', qos)
+        self.t0 = None
+        self.finished = False
+        self.last_logged = None
+        self.create_timer(float(self.get_parameter('period_s').value), self._tick)
+        self.get_logger().info(f'playing {self.profile} ({self.profile.duration:g} s simulated)')
+
+    def _tick(self):
+        now = self.get_clock().now()
+        if now.nanoseconds == 0:
+            return  # no /clock yet
+        if self.t0 is None:
+            self.t0 = now
+        t = (now - self.t0).nanoseconds * 1e-9
+        msg = EngineCommand()
+        msg.header.stamp = now.to_msg()
+        msg.speed_rpm = float(self.profile.speed(t))
+        self.pub.publish(msg)
+        if self.last_logged is None or abs(msg.speed_rpm - self.last_logged) >= 500:
+            self.last_logged = msg.speed_rpm
+            self.get_logger().info(f't={t:.3f} s: {msg.speed_rpm:.0f} rpm')
+        if t >= self.end:
+            self.get_logger().info(f'profile finished at t={t:.3f} s')
+            self.finished = True
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ProfilePlayer()
+        while rclpy.ok() and not node.finished:
+            rclpy.spin_once(node, timeout_sec=0.5)
+    except ProfileError as e:
+        print(f'speed_profile: {e}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

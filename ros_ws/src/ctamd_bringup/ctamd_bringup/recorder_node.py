@@ -1,0 +1,124 @@
+"""``ros2 run ctamd_bringup recorder``: record topics to a rosbag2 MCAP bag.
+
+Like ``ros2 bag record`` (which PyPI does not ship): each topic is subscribed
+as soon as a publisher appears, with QoS adapted to what the publishers offer
+(reliable if they all are, transient-local if they all are, so latched plans
+arrive), as raw CDR bytes written straight to the bag — no decode, no copy.
+Timestamps are the node clock (simulated time under use_sim_time), so a rerun
+gives the same bag.  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
+``ros2 run ctamd_bringup bag_reindex BAG`` recovers.
+
+Parameters: bag_path (folder to create), topics (names, relative ones resolve
+in the node's namespace), flush_interval_s, discovery_period_s, depth.
+"""
+from __future__ import annotations
+
+import importlib
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from .bag_io import BagWriter, suite_typestore
+from .suite import RECORDED_TOPICS
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Name' → the Python message class."""
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def subscription_qos(offered, depth: int) -> QoSProfile:
+    """The QoS that matches every offered profile and loses nothing it can keep."""
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def bag_qos(q) -> Qos:
+    """rclpy QoS → the rosbags record stored as offered_qos_profiles."""
+    zero = QosTime(0, 0)
+    return Qos(
+        history=QosHistory(int(q.history)), depth=int(q.depth),
+        reliability=QosReliability(int(q.reliability)), durability=QosDurability(int(q.durability)),
+        deadline=zero, lifespan=zero, liveliness=QosLiveliness(int(q.liveliness)),
+        liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__('recorder')
+        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
+        self.declare_parameter('bag_path', '', d('bag folder to create; "" = bags/run_<date-time>'))
+        self.declare_parameter('topics', list(RECORDED_TOPICS), d('topics to record'))
+        self.declare_parameter('flush_interval_s', 1.0, d('wall seconds between flushes to disk'))
+        self.declare_parameter('discovery_period_s', 0.05, d('wall seconds between looks for new publishers'))
+        self.declare_parameter('depth', 2000, d('subscription queue depth (keeps bursts lossless)'))
+        path = self.get_parameter('bag_path').value or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}'
+        self.bag_path = Path(path)
+        self.depth = int(self.get_parameter('depth').value)
+        self.pending = {self.resolve_topic_name(t): t for t in self.get_parameter('topics').value}
+        self.bag = BagWriter(self.bag_path, suite_typestore(),
+                             flush_interval=float(self.get_parameter('flush_interval_s').value))
+        self.subs = []
+        # A wall-clock timer: discovery must go on even before /clock ticks.
+        self.create_timer(float(self.get_parameter('discovery_period_s').value), self._discover,
+                          clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
+        self.get_logger().info(f'recording {len(self.pending)} topics to {self.bag_path}')
+
+    def _discover(self):
+        for topic in list(self.pending):
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            type_name = infos[0].topic_type
+            try:
+                cls = message_class(type_name)
+            except (ImportError, AttributeError, ValueError) as e:
+                self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
+                del self.pending[topic]
+                continue
+            offered = [i.qos_profile for i in infos]
+            self.bag.add_topic(topic, type_name, [bag_qos(q) for q in offered])
+            self.subs.append(self.create_subscription(
+                cls, topic, lambda data, t=topic: self._write(t, data), subscription_qos(offered, self.depth),
+                raw=True))
+            del self.pending[topic]
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def _write(self, topic: str, data: bytes):
+        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+
+    def close(self):
+        self.bag.close()
+        total = sum(self.bag.counts.values())
+        lines = '\n'.join(f'  {n:9d}  {t}' for t, n in sorted(self.bag.counts.items()))
+        print(f'[recorder] closed {self.bag_path}: {total} messages\n{lines}', flush=True)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,104 @@
+"""The suite's node list, in one place for the launch file and the supervisor.
+
+Both ``launch/engine.launch.py`` and :mod:`ctamd_bringup.engine` build their
+processes from :func:`suite_nodes`, so the two cannot drift apart.  Run options
+that change the model (the drive topology) or the plans (optimised or
+baseline) are written into a derived copy of the engine YAML by
+:func:`write_run_params`, and every node gets that one file.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from ctamd_model import TOPOLOGIES
+
+METHODS = ('nelder_mead', 'baseline', 'reference')
+
+# Topics the recorder takes by default (relative names, resolved in the
+# suite's namespace).  /clock is left out: every message is stamped.
+RECORDED_TOPICS = (
+    'actuator/state', 'actuator/command', 'engine/state', 'engine/command',
+    'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics',
+)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str                 # ROS node name
+    package: str
+    executable: str
+    required: bool = True     # the run stops if a required node dies
+    parameters: dict = field(default_factory=dict)   # -p overrides on top of the params file
+
+    def ros_args(self, params_file: str | None) -> list[str]:
+        args = ['--ros-args', '-r', f'__node:={self.name}']
+        if params_file:
+            args += ['--params-file', str(params_file)]
+        for k, v in self.parameters.items():
+            args += ['-p', f'{k}:={_param_literal(v)}']
+        return args
+
+
+def _param_literal(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(_param_literal(x) if not isinstance(x, str) else repr(x) for x in v) + ']'
+    return str(v)
+
+
+def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
+                topics=RECORDED_TOPICS) -> list[NodeSpec]:
+    """Nodes in start order: recorder first (so it misses nothing), profile last."""
+    nodes = []
+    if bag_path:
+        nodes.append(NodeSpec('recorder', 'ctamd_bringup', 'recorder', required=True,
+                              parameters={'bag_path': str(bag_path), 'topics': list(topics)}))
+    nodes += [
+        # The driver keeps the engine running on cached plans if the planner dies.
+        NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False),
+        NodeSpec('sim', 'ctamd_sim', 'sim_node'),
+        NodeSpec('driver', 'ctamd_driver', 'driver_node'),
+    ]
+    if profile:
+        # The profile player exits when the profile ends: that ends the run.
+        nodes.append(NodeSpec('speed_profile', 'ctamd_bringup', 'speed_profile', required=True,
+                              parameters={'profile': profile}))
+    return nodes
+
+
+def stop_order(nodes: list[NodeSpec]) -> list[NodeSpec]:
+    """Stop the sources first and the recorder last, so the bag gets everything."""
+    rec = [n for n in nodes if n.executable == 'recorder']
+    return [n for n in reversed(nodes) if n.executable != 'recorder'] + rec
+
+
+def default_params_file() -> Path:
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory('ctamd_bringup')) / 'config' / 'engine.yaml'
+
+
+def write_run_params(base: str | Path, out: str | Path, *, method: str | None = None,
+                     topology: str | None = None) -> Path:
+    """Copy the engine YAML with the run's overrides, return the new path."""
+    if method is not None and method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+    if topology is not None and topology not in TOPOLOGIES:
+        raise ValueError(f'topology must be one of {TOPOLOGIES}, got {topology!r}')
+    doc = yaml.safe_load(Path(base).read_text()) or {}
+    doc = copy.deepcopy(doc)
+    shared = doc.setdefault('/**', {}).setdefault('ros__parameters', {})
+    if topology:
+        shared.setdefault('model', {}).setdefault('drive', {})['topology'] = topology
+    if method:
+        doc.setdefault('driver', {}).setdefault('ros__parameters', {})['plan_method'] = method
+    # Every node reads the model from this very file.
+    shared['model_file'] = str(Path(out).resolve())
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out

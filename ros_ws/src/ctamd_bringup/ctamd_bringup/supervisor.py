@@ -1,0 +1,161 @@
+"""A small process supervisor: what ``ros2 launch`` does for us, without launch.
+
+Starts each node of the suite as its own process (the installed executable, as
+``ros2 run`` would), each in its own process group so a terminal Ctrl-C
+reaches the supervisor only and the stop order stays ours.  Stopping escalates
+SIGINT → SIGTERM → SIGKILL with timeouts, per node, in the order given.
+A node that dies while the run goes on is reported (and ends the run if it is
+required).  No rclpy here: it supervises processes, not ROS entities.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .suite import NodeSpec
+
+
+def executable_path(package: str, executable: str) -> Path:
+    """Where ``ros2 run PACKAGE EXECUTABLE`` finds it: <prefix>/lib/<package>/<exe>."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        raise FileNotFoundError(f'package {package!r} is not installed (is install/setup.bash sourced?)') from None
+    path = Path(prefix) / 'lib' / package / executable
+    if not path.exists():
+        raise FileNotFoundError(f'{path} does not exist: no executable {executable!r} in {package!r}')
+    return path
+
+
+def ros_environment(domain_id: int | None = None) -> dict:
+    """This process's environment with the network rule enforced."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONUNBUFFERED'] = '1'
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+@dataclass
+class Managed:
+    spec: NodeSpec
+    proc: subprocess.Popen
+    log_path: Path | None
+    reported: bool = False
+
+
+class Supervisor:
+    def __init__(self, nodes: list[NodeSpec], params_file: str | Path | None, *,
+                 log_dir: str | Path | None = None, env: dict | None = None,
+                 echo=print):
+        self.nodes = list(nodes)
+        self.params_file = params_file
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.env = env if env is not None else ros_environment()
+        self.echo = echo
+        self.procs: dict[str, Managed] = {}
+
+    def start(self):
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        for spec in self.nodes:
+            self.start_node(spec)
+
+    def start_node(self, spec: NodeSpec) -> Managed:
+        cmd = [str(executable_path(spec.package, spec.executable)), *spec.ros_args(self.params_file)]
+        log_path = self.log_dir / f'{spec.name}.log' if self.log_dir else None
+        out = open(log_path, 'ab') if log_path else subprocess.DEVNULL
+        try:
+            proc = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, process_group=0)
+        finally:
+            if log_path:
+                out.close()
+        self.procs[spec.name] = Managed(spec, proc, log_path)
+        self.echo(f'[supervisor] started {spec.name} (pid {proc.pid})')
+        return self.procs[spec.name]
+
+    def pid(self, name: str) -> int:
+        return self.procs[name].proc.pid
+
+    def exited(self) -> dict[str, int]:
+        """Nodes that have exited so far: name → return code (each reported once)."""
+        gone = {}
+        for name, m in self.procs.items():
+            rc = m.proc.poll()
+            if rc is not None:
+                gone[name] = rc
+                if not m.reported:
+                    m.reported = True
+                    tail = _tail(m.log_path)
+                    self.echo(f'[supervisor] {name} exited with code {rc}' + (f'; last log lines:\n{tail}' if rc and tail else ''))
+        return gone
+
+    def wait(self, *, until_exit: str | None = None, timeout: float | None = None, poll: float = 0.2) -> str:
+        """Block until ``until_exit`` exits (normal end), a required node dies, or the timeout.
+
+        Returns 'done', 'failed:<name>' or 'timeout'.  Ctrl-C propagates as KeyboardInterrupt.
+        """
+        t_end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            for name, rc in self.exited().items():
+                if name == until_exit:
+                    return 'done' if rc == 0 else f'failed:{name}'
+                if self.procs[name].spec.required:
+                    return f'failed:{name}'
+            if t_end is not None and time.monotonic() > t_end:
+                return 'timeout'
+            time.sleep(poll)
+
+    def stop_node(self, name: str, *, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0) -> int:
+        """Stop one node: SIGINT, then SIGTERM, then SIGKILL; returns its exit code."""
+        m = self.procs[name]
+        for sig, wait in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, sigterm_timeout), (signal.SIGKILL, 5.0)):
+            if m.proc.poll() is not None:
+                break
+            try:
+                m.proc.send_signal(sig)
+            except ProcessLookupError:
+                break
+            try:
+                m.proc.wait(wait)
+            except subprocess.TimeoutExpired:
+                if sig == signal.SIGKILL:
+                    raise
+                self.echo(f'[supervisor] {name} ignored {sig.name}; escalating')
+        m.reported = True
+        return m.proc.returncode
+
+    def stop(self, order: list[NodeSpec] | None = None) -> dict[str, int]:
+        codes = {}
+        for spec in order or list(reversed(self.nodes)):
+            if spec.name in self.procs:
+                codes[spec.name] = self.stop_node(spec.name)
+        return codes
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def _tail(path: Path | None, n: int = 8) -> str:
+    if not path or not path.exists():
+        return ''
+    lines = path.read_text(errors='replace').splitlines()[-n:]
+    return '\n'.join('    ' + line for line in lines)
+
+
+def die(msg: str, code: int = 2):
+    print(msg, file=sys.stderr)
+    raise SystemExit(code)
