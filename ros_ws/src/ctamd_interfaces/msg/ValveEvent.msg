@@ -1,5 +1,6 @@
 # The measured outcome of one valve transition (published by the driver).
-std_msgs/Header header      # stamp: sim time at the end of the transition
+std_msgs/Header header      # stamp: sim time at the end of the transition (landing)
+builtin_interfaces/Time start   # sim time the valve left its contact
 string valve_name
 string valve_kind           # "intake" or "exhaust"
 string direction            # "open" or "close"
