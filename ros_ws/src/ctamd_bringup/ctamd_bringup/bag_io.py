@@ -24,6 +24,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 JAZZY_BAG_VERSION = 8
+MODEL_KEY = 'ctamd/model_yaml'   # custom_data key holding the run's model YAML
 INTERFACES = 'ctamd_interfaces'
 
 

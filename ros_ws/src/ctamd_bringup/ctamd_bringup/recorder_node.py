@@ -24,7 +24,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from .bag_io import BagWriter, suite_typestore
+import yaml
+from ctamd_model import ParameterError, SuiteParams
+
+from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .suite import RECORDED_TOPICS
 
 
@@ -63,17 +66,27 @@ class Recorder(Node):
         self.declare_parameter('flush_interval_s', 1.0, d('wall seconds between flushes to disk'))
         self.declare_parameter('discovery_period_s', 0.05, d('wall seconds between looks for new publishers'))
         self.declare_parameter('depth', 2000, d('subscription queue depth (keeps bursts lossless)'))
+        self.declare_parameter('model_file', '', d('model YAML of the run, stored in the bag for the analysis'))
         path = self.get_parameter('bag_path').value or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}'
         self.bag_path = Path(path)
         self.depth = int(self.get_parameter('depth').value)
         self.pending = {self.resolve_topic_name(t): t for t in self.get_parameter('topics').value}
         self.bag = BagWriter(self.bag_path, suite_typestore(),
                              flush_interval=float(self.get_parameter('flush_interval_s').value))
+        self._store_model(self.get_parameter('model_file').value)
         self.subs = []
         # A wall-clock timer: discovery must go on even before /clock ticks.
         self.create_timer(float(self.get_parameter('discovery_period_s').value), self._discover,
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(self.pending)} topics to {self.bag_path}')
+
+    def _store_model(self, model_file: str):
+        try:
+            params = SuiteParams.from_yaml(model_file) if model_file else SuiteParams()
+        except ParameterError as e:
+            self.get_logger().error(f'model not stored in the bag: {e}')
+            return
+        self.bag.writer.set_custom_data(MODEL_KEY, yaml.safe_dump(params.to_dict()))
 
     def _discover(self):
         for topic in list(self.pending):
