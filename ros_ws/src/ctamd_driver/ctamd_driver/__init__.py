@@ -1,0 +1,1 @@
+"""CTAMD valve driver: scheduling, tracking, learning and supervision (core imports no rclpy)."""

@@ -1,0 +1,176 @@
+"""Per-event metrics of valve transitions, accumulated step by step (no rclpy).
+
+For every transition (start of the plan → the valve latched at the other
+contact) the recorder measures, from the driver's measurements only:
+
+- ``t_5_95``: the time between the lift's first crossing of 5 % and of 95 %
+  of full lift (95 % then 5 % for a closing), interpolated between samples of
+  the measured (encoder) lift;
+- ``landing_velocity``: the plant's reported impact velocity of the first
+  landing after the start (ActuatorState.last_impact_velocity when its
+  impact_count increments); where the plant reports none, the observer's
+  |velocity| in the step the valve latched;
+- ``ohmic_loss``: ∫R·I² dt of the measured current (trapezoid, R of the
+  driver's model), next to the plan's own ∫R·I² dt;
+- ``supply_energy``: ∫V·I dt of the applied voltage and measured current —
+  for the single-switch drive only the parts with V·I > 0 (the clamp's energy is
+  not returned to the bus), otherwise the signed integral (regeneration
+  returns energy);
+- ``max_tracking_error``: max |reference lift − measured lift|.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass
+class EventMetrics:
+    valve_index: int
+    valve_name: str
+    valve_kind: str
+    direction: str
+    method: str
+    plan_speed_rpm: float
+    engine_cycle: int
+    engine_speed_rpm: float
+    crank_angle_start_deg: float
+    event_angle_deg: float         # commanded angle (reference lift), deg
+    late_deg: float                # crank deg the start was late
+    t_start: float                 # s (driver time)
+    t_end: float
+    t_5_95: float                  # s
+    t_5_95_limit: float
+    landing_velocity: float        # m/s
+    landing_velocity_limit: float
+    ohmic_loss: float              # J
+    planned_ohmic_loss: float      # J
+    supply_energy: float           # J
+    max_tracking_error: float      # m
+    completed: bool                # latched at the target contact
+    safe_close: bool = False       # a supervisor-initiated closing
+    note: str = ''
+
+    @property
+    def t_5_95_ok(self) -> bool:
+        return math.isfinite(self.t_5_95) and self.t_5_95 <= self.t_5_95_limit
+
+    @property
+    def landing_ok(self) -> bool:
+        return math.isfinite(self.landing_velocity) and self.landing_velocity <= self.landing_velocity_limit
+
+    @property
+    def within_limits(self) -> bool:
+        return self.completed and self.t_5_95_ok and self.landing_ok
+
+    @property
+    def ohmic_ratio(self) -> float:
+        return self.ohmic_loss / self.planned_ohmic_loss if self.planned_ohmic_loss > 0 else float('nan')
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.update(t_5_95_ok=self.t_5_95_ok, landing_ok=self.landing_ok, within_limits=self.within_limits)
+        return d
+
+
+class EventRecorder:
+    """Vectorised accumulators over valves; one open event per valve at a time."""
+
+    def __init__(self, names, kinds, R: float, full_lift: float, single_switch: bool = False):
+        self.names, self.kinds = list(names), list(kinds)
+        n = self.n = len(self.names)
+        self.R, self.full_lift = float(R), float(full_lift)
+        self.single_switch = bool(single_switch)
+        self.active = np.zeros(n, dtype=bool)
+        self.opening = np.zeros(n, dtype=bool)
+        self.ohmic = np.zeros(n)
+        self.supply = np.zeros(n)
+        self.max_err = np.zeros(n)
+        self.t_lo = np.full(n, np.nan)     # first crossing of the first level
+        self.t_hi = np.full(n, np.nan)     # first crossing of the second level
+        self.landing = np.full(n, np.nan)
+        self.prev_lift = np.zeros(n)
+        self.prev_t = np.zeros(n)
+        self.prev_i = np.zeros(n)
+        self.info: list[dict | None] = [None] * n
+
+    def start(self, i: int, t: float, lift: float, current: float, opening: bool, **info):
+        self.active[i] = True
+        self.opening[i] = opening
+        self.ohmic[i] = self.supply[i] = self.max_err[i] = 0.0
+        self.t_lo[i] = self.t_hi[i] = self.landing[i] = np.nan
+        self.prev_lift[i], self.prev_t[i], self.prev_i[i] = lift, t, current
+        self.info[i] = dict(info, t_start=t)
+
+    def update(self, t, lift, lift_ref, current, applied_voltage, impact_velocity):
+        """One measurement for all valves (only active ones accumulate).
+
+        applied_voltage: the voltage the drive applied over the step that ended
+        at t; impact_velocity: |v| of a landing reported in this step, NaN if none.
+        """
+        a = self.active
+        if not a.any():
+            return
+        lift = np.asarray(lift, dtype=float)
+        cur = np.nan_to_num(np.asarray(current, dtype=float))
+        v = np.nan_to_num(np.asarray(applied_voltage, dtype=float))
+        h = np.where(a, t - self.prev_t, 0.0)
+        self.ohmic += h * self.R * 0.5 * (cur ** 2 + self.prev_i ** 2)
+        p = v * 0.5 * (cur + self.prev_i)
+        if self.single_switch:
+            p = np.maximum(p, 0.0)
+        self.supply += h * p
+        err = np.abs(np.nan_to_num(np.asarray(lift_ref, dtype=float) - lift))
+        self.max_err = np.where(a, np.maximum(self.max_err, err), self.max_err)
+        lo_lvl = np.where(self.opening, 0.05, 0.95) * self.full_lift
+        hi_lvl = np.where(self.opening, 0.95, 0.05) * self.full_lift
+        self.t_lo = self._cross(a, self.t_lo, lo_lvl, lift, t)
+        self.t_hi = self._cross(a & np.isfinite(self.t_lo), self.t_hi, hi_lvl, lift, t)
+        iv = np.asarray(impact_velocity, dtype=float)
+        self.landing = np.where(a & np.isnan(self.landing) & np.isfinite(iv), iv, self.landing)
+        self.prev_lift = np.where(a, lift, self.prev_lift)
+        self.prev_i = np.where(a, cur, self.prev_i)
+        self.prev_t = np.where(a, t, self.prev_t)
+
+    def _cross(self, mask, tcross, level, lift, t):
+        rising = self.opening
+        y0, y1 = self.prev_lift, lift
+        hit = np.where(rising, (y0 < level) & (y1 >= level), (y0 > level) & (y1 <= level))
+        new = mask & np.isnan(tcross) & hit & np.isfinite(y1)
+        if not new.any():
+            return tcross
+        with np.errstate(divide='ignore', invalid='ignore'):
+            frac = np.where(y1 != y0, (level - y0) / (y1 - y0), 1.0)
+        tc = self.prev_t + frac * (t - self.prev_t)
+        return np.where(new, tc, tcross)
+
+    def finish(self, i: int, t: float, completed: bool, fallback_landing_velocity=float('nan'),
+               note='') -> EventMetrics:
+        info = self.info[i] or {}
+        self.active[i] = False
+        land = self.landing[i]
+        if not np.isfinite(land):
+            land = abs(float(fallback_landing_velocity))
+        m = EventMetrics(
+            valve_index=i, valve_name=self.names[i], valve_kind=self.kinds[i],
+            direction='open' if self.opening[i] else 'close',
+            method=info.get('method', ''), plan_speed_rpm=float(info.get('plan_speed_rpm', np.nan)),
+            engine_cycle=int(info.get('engine_cycle', 0)),
+            engine_speed_rpm=float(info.get('engine_speed_rpm', np.nan)),
+            crank_angle_start_deg=float(info.get('crank_angle_start_deg', np.nan)),
+            event_angle_deg=float(info.get('event_angle_deg', np.nan)),
+            late_deg=float(info.get('late_deg', 0.0)),
+            t_start=float(info.get('t_start', np.nan)), t_end=float(t),
+            t_5_95=float(self.t_hi[i] - self.t_lo[i]),
+            t_5_95_limit=float(info.get('t_5_95_limit', np.nan)),
+            landing_velocity=float(land),
+            landing_velocity_limit=float(info.get('landing_velocity_limit', np.nan)),
+            ohmic_loss=float(self.ohmic[i]),
+            planned_ohmic_loss=float(info.get('planned_ohmic_loss', np.nan)),
+            supply_energy=float(self.supply[i]),
+            max_tracking_error=float(self.max_err[i]),
+            completed=bool(completed), safe_close=bool(info.get('safe_close', False)), note=note)
+        self.info[i] = None
+        return m

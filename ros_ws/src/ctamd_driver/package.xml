@@ -1,0 +1,27 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ctamd_driver</name>
+  <version>0.1.0</version>
+  <description>CTAMD valve driver: schedules valve events from the crank angle, tracks planned trajectories in closed loop (observer, feedforward + feedback, current loop, iterative learning), supervises faults. Core modules import no rclpy; driver_node wires them to ROS.</description>
+  <maintainer email="dev@ctamd.example">CTAMD developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ctamd_model</exec_depend>
+  <exec_depend>ctamd_interfaces</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>ctamd_sim</test_depend>
+  <test_depend>ctamd_planner</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
