@@ -1,0 +1,72 @@
+"""The launch file and the supervisor start the same nodes with the same YAML.
+
+There is no launch wheel on PyPI, so ``launch``/``launch_ros`` are stood in by
+recording fakes; what is checked is the launch file's own logic.
+"""
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import yaml
+
+from ctamd_bringup.suite import suite_nodes
+
+LAUNCH = Path(__file__).resolve().parents[1] / 'launch' / 'engine.launch.py'
+BASE = Path(__file__).resolve().parents[1] / 'config' / 'engine.yaml'
+
+
+class _Recorder:
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def _load_launch(monkeypatch, args):
+    launch = types.ModuleType('launch')
+    launch.LaunchDescription = _Recorder
+    actions = types.ModuleType('launch.actions')
+    actions.DeclareLaunchArgument = _Recorder
+    actions.OpaqueFunction = _Recorder
+    subs = types.ModuleType('launch.substitutions')
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+    subs.LaunchConfiguration = LaunchConfiguration
+    launch_ros = types.ModuleType('launch_ros')
+    ros_actions = types.ModuleType('launch_ros.actions')
+    ros_actions.Node = _Recorder
+    for name, mod in {'launch': launch, 'launch.actions': actions, 'launch.substitutions': subs,
+                      'launch_ros': launch_ros, 'launch_ros.actions': ros_actions}.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    spec = importlib.util.spec_from_file_location('engine_launch', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    desc = mod.generate_launch_description()
+    entities = desc.args[0]
+    declared = {e.args[0]: e.kwargs['default_value'] for e in entities[:-1]}
+    context = {**declared, **args}
+    return entities[-1].kwargs['function'](context)
+
+
+def test_launch_starts_the_supervisors_nodes(monkeypatch):
+    nodes = _load_launch(monkeypatch, {'params': str(BASE), 'profile': '1500:0.1', 'record': 'true',
+                                       'bag': '/tmp/x', 'topology': 'single_switch', 'method': 'baseline'})
+    expected = suite_nodes(profile='1500:0.1', bag_path='/tmp/x')
+    got = [(n.kwargs['package'], n.kwargs['executable'], n.kwargs['name'], n.kwargs['parameters'][1])
+           for n in nodes]
+    assert got == [(s.package, s.executable, s.name, s.parameters) for s in expected]
+    # All nodes share one derived YAML carrying the run's overrides.
+    files = {n.kwargs['parameters'][0] for n in nodes}
+    assert len(files) == 1
+    doc = yaml.safe_load(Path(files.pop()).read_text())
+    assert doc['/**']['ros__parameters']['model']['drive']['topology'] == 'single_switch'
+    assert doc['driver']['ros__parameters']['plan_method'] == 'baseline'
+
+
+def test_launch_without_profile_or_recording(monkeypatch):
+    nodes = _load_launch(monkeypatch, {'params': str(BASE)})
+    assert [n.kwargs['name'] for n in nodes] == [s.name for s in suite_nodes()]
