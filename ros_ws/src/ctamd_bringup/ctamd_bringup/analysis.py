@@ -160,12 +160,12 @@ def recompute_events(run: Run, drive_threshold: float = 0.05) -> list[Event]:
                 break  # the run ended mid-transition
             e = after[0]
             opening = bool(run.seated[d, j])
-            # Energy window: first drive after the previous landing … next drive.
+            # Energy window: from the first drive after the previous landing up
+            # to (not including) the next transition's first drive.
             w0 = prev_land + int(np.argmax(drive[prev_land:d + 1])) if drive[prev_land:d + 1].any() else d
-            nxt = dep[i + 1] if i + 1 < dep.size else len(run.t) - 1
-            w1 = e + int(np.argmax(drive[e:nxt + 1])) if drive[e + 1:nxt + 1].any() else nxt
-            w1 = max(w1, e)
-            sl = slice(w0, w1 + 1)
+            stop = dep[i + 1] + 1 if i + 1 < dep.size else len(run.t)
+            w1 = _next_drive_start(drive, e, stop)
+            sl = slice(w0, w1)
             ohm = float(np.sum(p.R * run.current[sl, j] ** 2 * dt[sl]))
             sup = float(np.sum(run.voltage[sl, j] * run.current[sl, j] * dt[sl]))
             ts = float(t_5_95(run.t[d:e + 1], run.lift[d:e + 1, j], p.full_lift, opening))
@@ -177,6 +177,17 @@ def recompute_events(run: Run, drive_threshold: float = 0.05) -> list[Event]:
             prev_land = e
     events.sort(key=lambda ev: (ev.t_start, ev.valve))
     return events
+
+
+def _next_drive_start(drive, k, stop):
+    """First index in [k, stop) where the drive switches on after the current
+    at k has died away; ``stop`` if it never does."""
+    idle = np.nonzero(~drive[k:stop])[0]
+    if not idle.size:
+        return stop
+    k += int(idle[0])
+    on = np.nonzero(drive[k:stop])[0]
+    return k + int(on[0]) if on.size else stop
 
 
 def match_events(reported: list[Event], measured: list[Event], tol: float = 2e-3):

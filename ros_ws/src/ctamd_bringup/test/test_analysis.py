@@ -1,0 +1,80 @@
+"""Analysis of a synthetic plant trace with known answers."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ctamd_bringup.analysis import Event, Run, match_events, recompute_events, summary
+from ctamd_model import SuiteParams
+
+DT = 50e-6
+
+
+def _cubic(n, full):
+    s = np.linspace(0, 1, n)
+    return full * (3 * s ** 2 - 2 * s ** 3)
+
+
+def _run(rpm=6000.0):
+    """One valve: seated, opens in 4.5 ms with −10 A, dwells, closes, dwells."""
+    p = SuiteParams()
+    full = p.actuator.full_lift
+    n_tr, n_dwell = 91, 200
+    lift = np.concatenate([np.zeros(n_dwell), _cubic(n_tr, full), np.full(n_dwell, full),
+                           _cubic(n_tr, full)[::-1], np.zeros(n_dwell)])
+    n = lift.size
+    t = np.arange(n) * DT
+    moving = np.zeros(n, bool)
+    moving[n_dwell:n_dwell + n_tr - 1] = True
+    moving[2 * n_dwell + n_tr:2 * n_dwell + 2 * n_tr - 1] = True
+    current = np.where(moving, -10.0, 0.0)
+    # The coil is energised 10 steps before each departure (current build-up).
+    current[n_dwell - 10:n_dwell] = -10.0
+    current[2 * n_dwell + n_tr - 10:2 * n_dwell + n_tr] = -10.0
+    seated = (lift <= 0) & ~moving
+    at_stop = (lift >= full) & ~moving
+    impact = np.full(n, np.nan)
+    impact[n_dwell + n_tr - 1:] = 0.12
+    impact[2 * n_dwell + 2 * n_tr - 1:] = 0.21
+    col = lambda a: a[:, None]  # noqa: E731
+    return Run(Path('synthetic'), p, ['cyl1_intake_a'], t, col(lift), col(current), col(np.full(n, 2.0)),
+               col(seated), col(at_stop), col(impact), col(np.zeros(n)), t, np.full(n, rpm),
+               np.mod(t * rpm * 6, 720), [], [], {})
+
+
+def test_recomputed_events_have_the_known_metrics():
+    run = _run()
+    ev = recompute_events(run)
+    assert [e.direction for e in ev] == ['open', 'close']
+    full_t = 90 * DT
+    # 5 % and 95 % of a cubic 3s²−2s³ are at s = 0.1353 and 0.8647.
+    for e in ev:
+        assert e.t_5_95 == pytest.approx(0.7294 * full_t, abs=DT)
+        assert e.speed_rpm == 6000 and e.t_5_95_limit == pytest.approx(3.5e-3)
+    assert ev[0].landing_velocity == 0.12 and ev[1].landing_velocity == 0.21
+    R = run.params.actuator.R
+    # 10 pre-drive steps + 90 moving steps at 10 A, for each transition.
+    for e in ev:
+        assert e.ohmic_loss == pytest.approx(R * 100 * 100 * DT, rel=1e-9)
+        assert e.supply_energy == pytest.approx(-2.0 * 10 * 100 * DT, rel=1e-9)
+    assert all(e.ok for e in ev)
+
+
+def test_summary_energy_per_cycle_and_power():
+    run = _run()
+    ev = recompute_events(run)
+    (row,) = summary(ev, n_valves=16)
+    e_cycle = ev[0].ohmic_loss + ev[1].ohmic_loss
+    assert row['energy_per_valve_cycle_mJ'] == pytest.approx(1e3 * e_cycle)
+    assert row['power_per_valve_W'] == pytest.approx(e_cycle / 0.02)     # 6000 rpm: 20 ms per cycle
+    assert row['power_engine_W'] == pytest.approx(16 * e_cycle / 0.02)
+    assert row['passed'] == 2
+
+
+def test_limits_fail_when_exceeded_and_reports_match():
+    ev = recompute_events(_run(rpm=9000.0))       # 2.33 ms allowed: the 3.3 ms cubic fails
+    assert not any(e.t_ok for e in ev)
+    reported = [Event(e.valve, e.kind, e.direction, e.t_start + 1e-4, e.speed_rpm, e.t_5_95, e.t_5_95_limit,
+                      e.landing_velocity, e.landing_limit, e.ohmic_loss, 0.0, 0.0, 0.0) for e in ev]
+    pairs = match_events(reported, ev)
+    assert len(pairs) == 2 and all(r.direction == m.direction for r, m in pairs)
