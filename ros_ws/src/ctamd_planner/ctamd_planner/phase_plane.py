@@ -1,0 +1,322 @@
+"""The valve transition in the phase plane: current as a function of POSITION.
+
+Why the phase plane
+-------------------
+Parametrising the *position in time* (as the paper and the cubic baseline do)
+puts the inverse model's singularity I = (J·θ̈ − T_c)/(Kt·sin θe) in the middle
+of the stroke: any trajectory whose acceleration at θe = 0 differs from the
+cogging's owes an infinite current, and a non-zero landing velocity breaks the
+odd symmetry that would hide it.  We instead parametrise the coil current as a
+smooth function of the rotor angle, I(θ), and integrate the energy balance
+along the path (θ is the independent variable):
+
+    W(θ)   = ∫ Kt·I·f_e dθ                    electrical work
+    ω(θ)²  = (2/J_eq)·(U(θ0) − U(θ) + W(θ) + W_ext(θ))
+    t(θ)   = ∫ dθ/ω,   step dt = 2|Δθ|/(ω_i + ω_{i+1})
+    E      = ∫ R·I²/ω dθ                      ohmic loss
+    V      = R·I + L·(dI/dθ)·θ̇ + Kt·f_e·θ̇
+
+The dt step is exact where ω² is linear in θ over a step (constant
+acceleration), which also handles the √ start from rest at the seat.  The
+current is finite everywhere BY CONSTRUCTION: there is no mid-stroke
+singularity left to handle.  Everything is vectorised numpy on a fixed grid of
+angles (≈ 500 nodes), so one evaluation costs ~0.1 ms.
+
+Conventions
+-----------
+``direction`` 'open' runs seat → stop (θ increasing, d = +1), 'close' runs
+stop → seat (d = −1).  The valve starts at rest on its contact (t = 0 when it
+leaves it; the coil is pre-charged to I(θ0) before), crosses the near cogging
+hump, swings through mid-stroke, crosses the far hump at a small planned speed
+``hump_velocity`` (so it latches robustly, DESIGN §2) and falls on the far
+contact with the current already back at zero: past the far hump I = 0.
+
+An external torque (the exhaust gas force at opening, F(t) = F_peak·e^(−t/τ)
+opposing the motion, torque F·r) depends on time, and time on the path: it is
+resolved by a fixed-point iteration on t(θ) (3–6 passes converge to < 1e-9 s).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ctamd_model import SuiteParams, cogging_potential, lift, torque_factor
+
+from .errors import Infeasible, InvalidRequest
+
+DIRECTIONS = ('open', 'close')
+VALVE_KINDS = ('intake', 'exhaust')
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One planning problem: model + drive + limits + engine speed + direction."""
+
+    suite: SuiteParams
+    rpm: float
+    direction: str = 'open'
+    valve_kind: str = 'intake'
+    hump_velocity: float = 0.12          # m/s, planned speed over the far hump
+    gas_force_peak: float = 0.0          # N, opposing opening (exhaust/open only)
+    gas_force_decay: float = 5.0e-4      # s
+    time_margin: float = 0.005           # plan to (1 − margin)·limit: a verified plan keeps slack
+    precharge_time: float = 2.0e-5       # s, coil pre-charge allowed while the contact still holds
+    n_grid: int = 480                    # phase-plane intervals over the powered stroke
+
+    def __post_init__(self):
+        if self.direction not in DIRECTIONS:
+            raise InvalidRequest(f"direction must be one of {DIRECTIONS}, got {self.direction!r}")
+        if self.valve_kind not in VALVE_KINDS:
+            raise InvalidRequest(f"valve_kind must be one of {VALVE_KINDS}, got {self.valve_kind!r}")
+        for name in ('rpm', 'hump_velocity', 'gas_force_decay', 'precharge_time'):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise InvalidRequest(f'{name} must be a finite number > 0, got {v!r}')
+        if not math.isfinite(self.gas_force_peak) or self.gas_force_peak < 0:
+            raise InvalidRequest(f'gas_force_peak must be finite and >= 0, got {self.gas_force_peak!r}')
+        if self.gas_force_peak > 0 and not (self.valve_kind == 'exhaust' and self.direction == 'open'):
+            raise InvalidRequest('a gas force applies to exhaust opening only')
+        if self.hump_velocity >= self.suite.limits.landing_velocity_max:
+            raise InvalidRequest(f'hump_velocity {self.hump_velocity} m/s must stay below the landing '
+                                 f'limit {self.suite.limits.landing_velocity_max} m/s')
+        if not 0 <= self.time_margin < 0.2:
+            raise InvalidRequest(f'time_margin must be in [0, 0.2), got {self.time_margin}')
+
+    # -- limits at this speed ------------------------------------------------
+    @property
+    def t_5_95_limit(self) -> float:
+        return self.suite.limits.t_5_95(self.rpm)
+
+    @property
+    def total_time_limit(self) -> float:
+        return self.suite.limits.total_time(self.rpm)
+
+    @property
+    def sign(self) -> int:
+        """The current sign this actuator needs to leave its contact (−1 for the default shapes)."""
+        a = self.suite.actuator
+        th0 = a.theta_m_seat if self.direction == 'open' else a.theta_m_stop
+        d = 1.0 if self.direction == 'open' else -1.0
+        return -1 if d * float(torque_factor(a, th0)) < 0 else 1
+
+    @property
+    def voltage_bounds(self) -> tuple[float, float]:
+        """(lo, hi) terminal voltage the topology can apply while current flows."""
+        dr = self.suite.drive
+        if dr.topology == 'single_switch':
+            s = dr.current_sign
+            a, b = s * dr.bus_voltage, -s * dr.clamp_voltage
+            return min(a, b), max(a, b)
+        return -dr.bus_voltage, dr.bus_voltage
+
+    def replace(self, **kw) -> 'Problem':
+        return dataclasses.replace(self, **kw)
+
+    def key(self) -> dict:
+        """Everything the solution depends on except the engine speed (for caches)."""
+        return {'digest': self.suite.digest(), 'direction': self.direction, 'kind': self.valve_kind,
+                'hump_velocity': self.hump_velocity, 'gas_force_peak': self.gas_force_peak,
+                'gas_force_decay': self.gas_force_decay, 'time_margin': self.time_margin,
+                'precharge_time': self.precharge_time,
+                'n_grid': self.n_grid}
+
+    def check_drive(self):
+        """Reject, by name, a drive that can never move the valve."""
+        dr = self.suite.drive
+        if dr.unipolar and dr.current_sign != self.sign:
+            raise Infeasible('current_sign', f'the {dr.topology} carries current of sign {dr.current_sign:+d} '
+                             f'but leaving the contact needs sign {self.sign:+d}')
+
+
+@dataclass
+class Profile:
+    """A phase-plane solution evaluated on the grid (all arrays per node)."""
+
+    theta: np.ndarray
+    current: np.ndarray
+    didtheta: np.ndarray
+    omega2: np.ndarray
+    omega: np.ndarray          # |θ̇|, rad/s
+    t: np.ndarray              # s from leaving the contact
+    voltage: np.ndarray
+    ext_torque: np.ndarray     # N·m along +θ (gas)
+    loss: float                # J
+    t_5_95: float              # s
+    duration: float            # s
+    landing_velocity: float    # m/s
+    hump_velocity: float       # m/s over the far hump
+    stalled: bool              # ω² ≤ 0 somewhere after the start
+    violations: dict = field(default_factory=dict)   # name → normalised excess (≤ 0 is satisfied)
+
+    @property
+    def feasible(self) -> bool:
+        return (not self.stalled) and all(v <= 1e-9 for v in self.violations.values())
+
+    def worst(self) -> tuple[str, float]:
+        if self.stalled:
+            return 'stall', float('inf')
+        name = max(self.violations, key=self.violations.get)
+        return name, self.violations[name]
+
+
+class PhaseGrid:
+    """Angle grid, torque maps and limits of one problem, precomputed."""
+
+    TAIL_INTERVALS = 8
+
+    def __init__(self, prob: Problem):
+        self.prob = prob
+        a = prob.suite.actuator
+        self.a = a
+        opening = prob.direction == 'open'
+        self.d = 1.0 if opening else -1.0
+        pp = a.pole_pairs
+        hump = math.radians(a.hump_e_deg) / pp
+        th_seat, th_stop = a.theta_m_seat, a.theta_m_stop
+        th_start, th_end = (th_seat, th_stop) if opening else (th_stop, th_seat)
+        th_near, th_far = -self.d * hump, self.d * hump
+        fl = a.full_lift
+        th5 = th_seat + 0.05 * fl / a.r
+        th95 = th_seat + 0.95 * fl / a.r
+        mid = 0.0
+        pts = [th_start, th_near, th5, mid, th95, th_far] if opening else \
+              [th_start, th_near, th95, mid, th5, th_far]
+        # piecewise-uniform powered grid with the special angles as exact nodes
+        dens = [4.0, 1.0, 1.0, 1.0, 2.0]   # the start from rest and the final ramp-down need resolution
+        total = sum(w * abs(p1 - p0) for w, p0, p1 in zip(dens, pts[:-1], pts[1:]))
+        nodes = [np.array([th_start])]
+        for w, p0, p1 in zip(dens, pts[:-1], pts[1:]):
+            n = max(2, int(round(prob.n_grid * w * abs(p1 - p0) / total)))
+            nodes.append(np.linspace(p0, p1, n + 1)[1:])
+        self.i_far = sum(len(x) for x in nodes) - 1
+        nodes.append(np.linspace(th_far, th_end, self.TAIL_INTERVALS + 1)[1:])
+        self.theta = np.concatenate(nodes)
+        th = self.theta
+        self.i_mid = int(np.argmin(np.abs(th - mid)))
+        self.i5 = int(np.argmin(np.abs(th - th5)))
+        self.i95 = int(np.argmin(np.abs(th - th95)))
+        self.i_near = int(np.argmin(np.abs(th - th_near)))
+        self.dth = np.diff(th)                          # signed
+        self.kf = torque_factor(a, th)                  # Kt·f_e
+        self.U = cogging_potential(a, th)
+        self.lift = lift(a, th)
+        # normalised progress along the powered stroke, 0 at the start, 1 at the far hump
+        self.s = np.clip((th - th_start) / (th_far - th_start), 0.0, None)
+        self.s_mid = float(self.s[self.i_mid])
+        self.powered = np.arange(th.size) <= self.i_far
+        self.omega_far = prob.hump_velocity / a.r
+        self.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
+        self.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
+        self.vlo, self.vhi = prob.voltage_bounds
+        self.vbus = prob.suite.drive.bus_voltage
+        self.imax = prob.suite.drive.current_limit
+        self.landing_max = prob.suite.limits.landing_velocity_max
+        self.breakaway = abs(float(a.Kc * a.cogging_shape(pp * th_start)) / float(self.kf[0]))
+        # The coil must be energised before the valve can leave its contact.  While the
+        # current is below the breakaway value the contact holds the valve; above it the
+        # valve moves, so the current at the start may exceed breakaway only by what the
+        # bus can add in ``precharge_time`` (during which the valve moves negligibly).
+        # The rise beyond that is limited by the voltage check like everywhere else.
+        self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
+
+    # -- external torque ---------------------------------------------------
+    def ext_torque(self, t):
+        p = self.prob
+        if p.gas_force_peak <= 0:
+            return np.zeros_like(self.theta)
+        return -p.gas_force_peak * np.exp(-np.asarray(t) / p.gas_force_decay) * self.a.r
+
+    def cumwork(self, torque):
+        """∫ torque dθ from the start, trapezoid on the grid (signed path)."""
+        torque = np.asarray(torque, dtype=float)
+        dth = self.dth.reshape((-1,) + (1,) * (torque.ndim - 1))
+        w = np.zeros(torque.shape)
+        np.cumsum(0.5 * (torque[1:] + torque[:-1]) * dth, axis=0, out=w[1:])
+        return w
+
+    def times(self, omega):
+        om = omega[1:] + omega[:-1]
+        with np.errstate(divide='ignore'):
+            dt = np.where(om > 0, 2.0 * np.abs(self.dth) / np.where(om > 0, om, 1.0), np.inf)
+        t = np.empty_like(self.theta)
+        t[0] = 0.0
+        np.cumsum(dt, out=t[1:])
+        return t, dt
+
+    def required_far_work(self, w_ext_far):
+        """Electrical work to the far hump that gives ω(θ_far) = ω_far."""
+        return 0.5 * self.a.J_eq * self.omega_far ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
+
+    # -- evaluation --------------------------------------------------------
+    def omega2_of(self, current, w_ext):
+        w = self.cumwork(self.kf * current)
+        return (2.0 / self.a.J_eq) * (self.U[0] - self.U + w + w_ext)
+
+    def evaluate(self, current, didtheta=None, ext=None) -> Profile:
+        """Integrate a current-on-grid (zeros past the far hump) into a Profile.
+
+        ``ext`` is an optional external-torque array from a previous pass (the
+        gas fixed point); None computes it by iterating here.
+        """
+        current = np.asarray(current, dtype=float)
+        if ext is None:
+            ext = self.ext_torque(np.zeros_like(self.theta))
+            iters = 8 if self.prob.gas_force_peak > 0 else 1
+        else:
+            iters = 1
+        for _ in range(iters):
+            w_ext = self.cumwork(ext)
+            om2 = self.omega2_of(current, w_ext)
+            omega = np.sqrt(np.maximum(om2, 0.0))
+            t, dt = self.times(omega)
+            if self.prob.gas_force_peak <= 0 or not np.isfinite(t[-1]):
+                break
+            new = self.ext_torque(t)
+            if np.max(np.abs(new - ext)) < 1e-9:
+                ext = new
+                break
+            ext = new
+        return self.finish(current, didtheta, om2, omega, t, dt, ext)
+
+    def finish(self, current, didtheta, om2, omega, t, dt, ext) -> Profile:
+        a = self.a
+        stalled = bool(np.any(om2[1:] <= 0.0)) or not np.isfinite(t[-1])
+        slope = np.diff(current) / self.dth             # piecewise-linear current between nodes
+        if didtheta is None:
+            didtheta = np.gradient(current, self.theta)
+        thdot = self.d * omega
+        volt = a.R * current + a.L * didtheta * thdot + self.kf * thdot
+        # the voltage check uses both one-sided slopes at each node, so a kink
+        # (or a steep ramp between two nodes) cannot hide from it
+        base = a.R * current + self.kf * thdot
+        v_r = base[:-1] + a.L * slope * thdot[:-1]
+        v_l = base[1:] + a.L * slope * thdot[1:]
+        vmax = max(float(np.max(v_r)), float(np.max(v_l)))
+        vmin = min(float(np.min(v_r)), float(np.min(v_l)))
+        i2 = current ** 2
+        loss = float(np.sum(a.R * 0.5 * (i2[1:] + i2[:-1]) * dt)) if not stalled else float('inf')
+        t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
+        dur = float(t[-1])
+        v_land = float(a.r * omega[-1])
+        v_far = float(a.r * omega[self.i_far])
+        # normalised constraint excesses (≤ 0 satisfied)
+        viol = {
+            't_5_95': t595 / self.t595_lim - 1.0,
+            'total_time': dur / self.total_lim - 1.0,
+            'landing_velocity': v_land / self.landing_max - 1.0,
+            'current_limit': float(np.max(np.abs(current))) / self.imax - 1.0,
+            'start_current': abs(float(current[0])) / self.start_current_max - 1.0,
+            'bus_voltage': max(vmax - self.vhi, self.vlo - vmin) / self.vbus,
+        }
+        if self.prob.suite.drive.unipolar:
+            viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
+        return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
+                       v_land, v_far, stalled, viol)
+
+    def stall_margin(self, om2):
+        """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
+        ref = self.omega_far ** 2
+        return float(np.max((0.05 * ref - om2[1:]) / ref))
