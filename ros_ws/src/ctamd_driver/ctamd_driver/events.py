@@ -107,44 +107,51 @@ class EventRecorder:
     def update(self, t, lift, lift_ref, current, applied_voltage, impact_velocity):
         """One measurement for all valves (only active ones accumulate).
 
-        applied_voltage: the voltage the drive applied over the step that ended
-        at t; impact_velocity: |v| of a landing reported in this step, NaN if none.
+        lift, lift_ref, current, applied_voltage: finite arrays; applied_voltage
+        is what the drive applied over the step that ended at t;
+        impact_velocity: |v| of a landing reported in this step, NaN if none.
         """
-        a = self.active
-        if not a.any():
+        idx = np.flatnonzero(self.active)
+        if idx.size == 0:
             return
-        lift = np.asarray(lift, dtype=float)
-        cur = np.nan_to_num(np.asarray(current, dtype=float))
-        v = np.nan_to_num(np.asarray(applied_voltage, dtype=float))
-        h = np.where(a, t - self.prev_t, 0.0)
-        self.ohmic += h * self.R * 0.5 * (cur ** 2 + self.prev_i ** 2)
-        p = v * 0.5 * (cur + self.prev_i)
+        y1 = lift[idx]
+        y0 = self.prev_lift[idx]
+        i1 = current[idx]
+        i0 = self.prev_i[idx]
+        t0 = self.prev_t[idx]
+        h = t - t0
+        self.ohmic[idx] += h * self.R * 0.5 * (i1 * i1 + i0 * i0)
+        pw = applied_voltage[idx] * 0.5 * (i1 + i0)
         if self.single_switch:
-            p = np.maximum(p, 0.0)
-        self.supply += h * p
-        err = np.abs(np.nan_to_num(np.asarray(lift_ref, dtype=float) - lift))
-        self.max_err = np.where(a, np.maximum(self.max_err, err), self.max_err)
-        lo_lvl = np.where(self.opening, 0.05, 0.95) * self.full_lift
-        hi_lvl = np.where(self.opening, 0.95, 0.05) * self.full_lift
-        self.t_lo = self._cross(a, self.t_lo, lo_lvl, lift, t)
-        self.t_hi = self._cross(a & np.isfinite(self.t_lo), self.t_hi, hi_lvl, lift, t)
-        iv = np.asarray(impact_velocity, dtype=float)
-        self.landing = np.where(a & np.isnan(self.landing) & np.isfinite(iv), iv, self.landing)
-        self.prev_lift = np.where(a, lift, self.prev_lift)
-        self.prev_i = np.where(a, cur, self.prev_i)
-        self.prev_t = np.where(a, t, self.prev_t)
+            pw = np.maximum(pw, 0.0)
+        self.supply[idx] += h * pw
+        self.max_err[idx] = np.maximum(self.max_err[idx], np.abs(lift_ref[idx] - y1))
+        op = self.opening[idx]
+        fl = self.full_lift
+        for k, i in enumerate(idx.tolist()):
+            lo, hi = (0.05 * fl, 0.95 * fl) if op[k] else (0.95 * fl, 0.05 * fl)
+            if self.t_lo[i] != self.t_lo[i]:          # NaN: first level not crossed yet
+                c = self._cross1(op[k], y0[k], y1[k], lo, t0[k], t)
+                if c is not None:
+                    self.t_lo[i] = c
+            if self.t_lo[i] == self.t_lo[i] and self.t_hi[i] != self.t_hi[i]:
+                c = self._cross1(op[k], y0[k], y1[k], hi, t0[k], t)
+                if c is not None:
+                    self.t_hi[i] = c
+            iv = impact_velocity[i]
+            if iv == iv and self.landing[i] != self.landing[i]:
+                self.landing[i] = iv
+        self.prev_lift[idx] = y1
+        self.prev_i[idx] = i1
+        self.prev_t[idx] = t
 
-    def _cross(self, mask, tcross, level, lift, t):
-        rising = self.opening
-        y0, y1 = self.prev_lift, lift
-        hit = np.where(rising, (y0 < level) & (y1 >= level), (y0 > level) & (y1 <= level))
-        new = mask & np.isnan(tcross) & hit & np.isfinite(y1)
-        if not new.any():
-            return tcross
-        with np.errstate(divide='ignore', invalid='ignore'):
-            frac = np.where(y1 != y0, (level - y0) / (y1 - y0), 1.0)
-        tc = self.prev_t + frac * (t - self.prev_t)
-        return np.where(new, tc, tcross)
+    @staticmethod
+    def _cross1(rising, y0, y1, level, t0, t1):
+        hit = (y0 < level <= y1) if rising else (y0 > level >= y1)
+        if not hit:
+            return None
+        frac = (level - y0) / (y1 - y0) if y1 != y0 else 1.0
+        return t0 + frac * (t1 - t0)
 
     def finish(self, i: int, t: float, completed: bool, fallback_landing_velocity=float('nan'),
                note='') -> EventMetrics:

@@ -193,6 +193,7 @@ class PlanStore:
         self._plans: dict[tuple, list[Plan]] = {(k, d): [] for k in KINDS for d in DIRECTIONS}
         self.rejected = 0
         self.last_error = ''
+        self.version = 0            # bumped on every change (callers cache selections on it)
 
     def add(self, plan: Plan) -> Plan:
         """Validate and keep a plan (replacing one of the same speed); raises PlanError."""
@@ -214,8 +215,9 @@ class PlanStore:
         lst[:] = [p for p in lst if p.engine_speed_rpm != plan.engine_speed_rpm]
         lst.append(plan)
         lst.sort(key=lambda p: p.engine_speed_rpm)
-        while len(lst) > self.max_per_key:   # evict the slowest-but-one, keep the fastest
+        while len(lst) > self.max_per_key:   # evict the slowest, keep the fastest
             lst.pop(0)
+        self.version += 1
         return plan
 
     def plans(self, kind, direction) -> list[Plan]:

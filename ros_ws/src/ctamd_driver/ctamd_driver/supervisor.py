@@ -33,6 +33,7 @@ STALE_STATE         no actuator state for stale_timeout_s (wall clock)       sta
 """
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -61,7 +62,7 @@ def fault_names(bits: int) -> list[str]:
 
 @dataclass(frozen=True)
 class SupervisorParams:
-    overcurrent_a: float = 110.0          # A (default drive limit 100 A + 10 %)
+    overcurrent_a: float = 0.0            # A; 0 = the drive's current_limit (where the drive trips)
     tracking_tol_m: float = 1.0e-3        # m of lift
     tracking_debounce_steps: int = 3
     hard_landing_velocity: float = 0.6    # m/s (a fault; the 0.3 m/s limit is reported per event)
@@ -70,8 +71,10 @@ class SupervisorParams:
     stale_timeout_s: float = 0.5          # s wall clock without an actuator state
 
     def __post_init__(self):
-        for n in ('overcurrent_a', 'tracking_tol_m', 'hard_landing_velocity', 'landing_timeout_s',
-                  'stale_timeout_s'):
+        if not (isinstance(self.overcurrent_a, (int, float)) and math.isfinite(self.overcurrent_a)
+                and self.overcurrent_a >= 0):
+            raise ValueError(f'SupervisorParams.overcurrent_a must be finite and >= 0, got {self.overcurrent_a!r}')
+        for n in ('tracking_tol_m', 'hard_landing_velocity', 'landing_timeout_s', 'stale_timeout_s'):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f'SupervisorParams.{n} must be finite and > 0, got {v!r}')
@@ -81,8 +84,10 @@ class SupervisorParams:
 
 
 class Supervisor:
-    def __init__(self, n_valves: int, params: SupervisorParams = SupervisorParams()):
+    def __init__(self, n_valves: int, params: SupervisorParams = SupervisorParams(), current_limit=100.0):
         self.n = int(n_valves)
+        if params.overcurrent_a <= 0:
+            params = dataclasses.replace(params, overcurrent_a=float(current_limit))
         self.params = params
         self.faults = np.zeros(self.n, dtype=np.int64)
         self.global_faults = 0
@@ -90,6 +95,7 @@ class Supervisor:
         self._nan_count = np.zeros(self.n, dtype=int)
         self.trip_counts = {f.name: 0 for f in Fault if f}
         self.last_state_time = None
+        self._n_trips = 0
         self.log: list[str] = []      # human-readable trip lines (drained by the node)
 
     # -- state ----------------------------------------------------------------
@@ -106,6 +112,7 @@ class Supervisor:
         mask = np.asarray(mask, dtype=bool)
         new = mask & ((self.faults & int(fault)) == 0)
         if new.any():
+            self._n_trips += 1
             self.faults[new] |= int(fault)
             self.trip_counts[fault.name] += int(new.sum())
             self.log.append(f'{fault.name} on valves {np.nonzero(new)[0].tolist()} {detail}'.strip())
@@ -113,21 +120,34 @@ class Supervisor:
 
     # -- checks ---------------------------------------------------------------
     def check_step(self, current, in_transit, tracking_error, sensor_ok, plant_fault):
-        """Per-step checks on one measurement; returns the mask of valves newly faulted."""
+        """Per-step checks on one measurement; returns True when some valve newly faulted.
+
+        current: measured A (NaN allowed where sensor_ok is False);
+        tracking_error: m, finite; in_transit/sensor_ok: bool arrays;
+        plant_fault: int array (0 = none).
+        """
         p = self.params
-        before = self.faults.copy()
-        cur = np.asarray(current, dtype=float)
-        sensor_ok = np.asarray(sensor_ok, dtype=bool)
-        self._trip(sensor_ok & (np.abs(np.nan_to_num(cur)) > p.overcurrent_a), Fault.OVERCURRENT)
-        self._nan_count = np.where(sensor_ok, 0, self._nan_count + 1)
-        self._trip(self._nan_count >= p.sensor_nan_steps, Fault.SENSOR)
-        self._trip(np.asarray(plant_fault) != 0, Fault.PLANT)
-        err = np.abs(np.nan_to_num(np.asarray(tracking_error, dtype=float)))
-        bad = np.asarray(in_transit, dtype=bool) & (err > p.tracking_tol_m)
-        self._track_count = np.where(bad, self._track_count + 1, 0)
-        self._trip(self._track_count >= p.tracking_debounce_steps, Fault.TRACKING,
-                   f'(tol {p.tracking_tol_m * 1e3:.2f} mm)')
-        return self.faults != before
+        n_before = self._n_trips
+        all_ok = bool(sensor_ok.all())
+        cur = np.abs(current) if all_ok else np.where(sensor_ok, np.abs(current), 0.0)
+        oc = cur > p.overcurrent_a
+        if oc.any():
+            self._trip(oc, Fault.OVERCURRENT, f'(> {p.overcurrent_a:g} A)')
+        if not all_ok or self._nan_count.any():
+            self._nan_count = np.where(sensor_ok, 0, self._nan_count + 1)
+            bad = self._nan_count >= p.sensor_nan_steps
+            if bad.any():
+                self._trip(bad, Fault.SENSOR)
+        pf = plant_fault != 0
+        if pf.any():
+            self._trip(pf, Fault.PLANT)
+        bad = in_transit & (np.abs(tracking_error) > p.tracking_tol_m)
+        if bad.any() or self._track_count.any():
+            self._track_count = np.where(bad, self._track_count + 1, 0)
+            tr = self._track_count >= p.tracking_debounce_steps
+            if tr.any():
+                self._trip(tr, Fault.TRACKING, f'(tol {p.tracking_tol_m * 1e3:.2f} mm)')
+        return self._n_trips != n_before
 
     def report_landing(self, mask, velocity):
         v = np.abs(np.asarray(velocity, dtype=float))
@@ -147,6 +167,7 @@ class Supervisor:
             return False
         if now - self.last_state_time > self.params.stale_timeout_s:
             self.global_faults |= int(Fault.STALE_STATE)
+            self._n_trips += 1
             self.trip_counts['STALE_STATE'] += 1
             self.log.append(f'STALE_STATE: no actuator state for {now - self.last_state_time:.3f} s')
             return True

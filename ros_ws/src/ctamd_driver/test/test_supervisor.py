@@ -12,10 +12,10 @@ def _step(sup, n=4, current=0.0, transit=False, err=0.0, ok=True, plant=0):
 
 def test_overcurrent_trips_in_the_same_step():
     sup = Supervisor(4, SupervisorParams(overcurrent_a=50.0))
-    assert not _step(sup, current=49.0).any()
+    assert not _step(sup, current=49.0)
     new = sup.check_step(np.array([0, 51.0, -60.0, 0]), np.zeros(4, bool), np.zeros(4), np.ones(4, bool),
                          np.zeros(4, int))
-    assert new.tolist() == [False, True, True, False]
+    assert new and (sup.faults != 0).tolist() == [False, True, True, False]
     assert (sup.faults[1] & Fault.OVERCURRENT) and not sup.may_actuate()[1] and sup.may_actuate()[0]
 
 
@@ -23,26 +23,28 @@ def test_tracking_error_trips_after_debounce_only_in_transit():
     p = SupervisorParams(tracking_tol_m=1e-3, tracking_debounce_steps=3)
     sup = Supervisor(4, p)
     for _ in range(10):
-        assert not _step(sup, transit=False, err=5e-3).any()     # latched valves are not tracked
-    assert not _step(sup, transit=True, err=2e-3).any()
-    assert not _step(sup, transit=True, err=2e-3).any()
-    assert _step(sup, transit=True, err=2e-3).all()             # 3rd consecutive sample → bound 2 steps
+        assert not _step(sup, transit=False, err=5e-3)     # latched valves are not tracked
+    assert not _step(sup, transit=True, err=2e-3)
+    assert not _step(sup, transit=True, err=2e-3)
+    assert _step(sup, transit=True, err=2e-3)             # 3rd consecutive sample → bound 2 steps
+    assert sup.faulted().all()
     assert sup.may_actuate().all()                              # a safe close is still allowed
     sup.reset()
     assert not sup.faulted().any()
     _step(sup, transit=True, err=2e-3); _step(sup, transit=True, err=0.0)   # noqa: E702
-    assert not _step(sup, transit=True, err=2e-3).any()          # the count restarts
+    assert not _step(sup, transit=True, err=2e-3)          # the count restarts
 
 
 def test_sensor_nan_and_plant_fault():
     sup = Supervisor(2, SupervisorParams(sensor_nan_steps=5))
     for k in range(4):
-        assert not _step(sup, n=2, ok=False).any()
-    assert _step(sup, n=2, ok=False).all()
+        assert not _step(sup, n=2, ok=False, current=np.nan)
+    assert _step(sup, n=2, ok=False, current=np.nan)
+    assert sup.faulted().all()
     assert sup.faults[0] & Fault.SENSOR
     sup2 = Supervisor(2)
     new = sup2.check_step(np.zeros(2), np.zeros(2, bool), np.zeros(2), np.ones(2, bool), np.array([0, 2]))
-    assert new.tolist() == [False, True] and not sup2.may_actuate()[1]
+    assert new and sup2.faulted().tolist() == [False, True] and not sup2.may_actuate()[1]
 
 
 def test_landing_faults():
@@ -74,6 +76,6 @@ def test_stale_state_within_timeout_plus_check_period():
 
 def test_params_validation():
     with pytest.raises(ValueError):
-        SupervisorParams(overcurrent_a=0)
+        SupervisorParams(overcurrent_a=-1)
     with pytest.raises(ValueError):
         SupervisorParams(sensor_nan_steps=0)

@@ -1,0 +1,551 @@
+"""DriverCore: scheduler + observer + controller + learning + supervisor + event metrics.
+
+One instance drives every valve of an engine.  The node and the in-process
+tests use the same API::
+
+    core = DriverCore(valve_names, suite, DriverConfig(...))
+    core.add_plan(plan)                       # validated; PlanError on bad plans
+    core.set_speed_command(rpm)               # engine-speed command (validated)
+    v = core.step(measurement, engine)        # -> voltage per valve, same order
+    core.pop_events()                         # finished transitions (EventMetrics)
+    core.state                                # ControllerState-like arrays of the last step
+    core.plan_requests(now, available)        # (kind, direction, rpm) to ask the planner for
+
+``measurement`` is anything with the ActuatorState fields as attributes
+(step, time, theta_m, current, lift, voltage, seated, at_stop, fault,
+last_impact_velocity, impact_count) — ctamd_sim's Measurement is one;
+``engine`` anything with crank_angle_deg, speed_rpm, cycle and (optionally)
+step; when omitted the measurement's own crank fields are used.
+
+Per valve the driver is in one of the ControllerState modes: latched closed,
+opening, latched open, closing, fault, disabled.  A transition runs through
+*precharge* (the coil current is brought to the plan's starting current while
+the valve still rests — the planner's trajectory starts, at t = 0, with the
+current already there; ramping it takes L·|I₀|/V and moves the valve by only
+micrometres), *track* (the plan, sample j at step j) and *landing* (after the
+plan's last sample, until the contact flag holds for ``latch_confirm_steps``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ctamd_model import SuiteParams
+
+from .controller import ControllerGains, IterativeLearning, TrackingController
+from .events import EventMetrics, EventRecorder
+from .fastmodel import FastModel, finite_or
+from .observer import StateObserver
+from .plans import Plan, PlanError, PlanStore, ReplanPolicy
+from .supervisor import Supervisor, SupervisorParams, fault_names
+from .timing import EventScheduler, TimingParams, build_valve_timing, parse_valve_name
+
+MODE_LATCHED_CLOSED, MODE_OPENING, MODE_LATCHED_OPEN, MODE_CLOSING, MODE_FAULT, MODE_DISABLED = range(6)
+IDLE, PRECHARGE, TRACK, LANDING = range(4)
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    dt: float = 50e-6                           # control step, s
+    timing: TimingParams = field(default_factory=TimingParams)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    observer_bandwidth_hz: float = 600.0
+    observer_disturbance: bool = True
+    learning: bool = False                      # cycle-to-cycle ILC of the feedforward
+    learning_gain: float = 0.5
+    learning_lead_steps: int = 2
+    learning_smooth_steps: int = 5
+    learning_max_current: float = 30.0
+    precharge: bool = True
+    precharge_voltage_fraction: float = 0.8     # of the bus
+    latch_confirm_steps: int = 2
+    start_enabled: bool = True
+    replan_deadband_rpm: float = 50.0
+    replan_deadband_frac: float = 0.02
+    plan_request_timeout: float = 10.0          # s (caller's clock)
+    plan_retry_min: float = 0.5
+    plan_retry_max: float = 8.0
+    prefetch_rpm: tuple = (6000.0,)
+    require_digest_match: bool = True
+    max_speed_rpm: float = 20000.0              # engine-speed commands above are rejected
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> 'DriverConfig':
+        """Nested mapping: top-level scalars plus sections timing / gains / supervisor."""
+        d = dict(d or {})
+        kw = {}
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f'DriverConfig: unknown keys {sorted(unknown)}; known: {sorted(names)}')
+        for k, v in d.items():
+            if k == 'timing':
+                kw[k] = v if isinstance(v, TimingParams) else TimingParams.from_dict(v)
+            elif k == 'gains':
+                kw[k] = v if isinstance(v, ControllerGains) else ControllerGains(**(v or {}))
+            elif k == 'supervisor':
+                kw[k] = v if isinstance(v, SupervisorParams) else SupervisorParams(**(v or {}))
+            elif k == 'prefetch_rpm':
+                kw[k] = tuple(float(x) for x in v)
+            else:
+                kw[k] = v
+        return cls(**kw)
+
+
+@dataclass
+class EngineInput:
+    crank_angle_deg: float
+    speed_rpm: float
+    cycle: int = 0
+    step: int | None = None
+
+
+class DriverCore:
+    def __init__(self, valve_names, suite: SuiteParams = SuiteParams(), config: DriverConfig = DriverConfig()):
+        self.names = list(valve_names)
+        self.n = n = len(self.names)
+        self.kinds = [parse_valve_name(v)[1] for v in self.names]
+        self.suite, self.cfg = suite, config
+        self.p, self.drive, self.limits = suite.actuator, suite.drive, suite.limits
+        dt = self.dt = config.dt
+        self.timings = build_valve_timing(self.names, config.timing)
+        self.scheduler = EventScheduler(self.timings, config.timing)
+        self.store = PlanStore(self.p, self.drive, self.limits, dt,
+                               digest=suite.digest() if config.require_digest_match else '',
+                               open_ref_fraction=config.timing.open_ref_fraction,
+                               close_ref_fraction=config.timing.close_ref_fraction)
+        kinds_used = tuple(k for k in ('intake', 'exhaust') if k in self.kinds)
+        self.policy = ReplanPolicy(self.store, config.replan_deadband_rpm, config.replan_deadband_frac,
+                                   config.plan_request_timeout, config.plan_retry_min, config.plan_retry_max,
+                                   config.prefetch_rpm, kinds_used)
+        self.observer = StateObserver(self.p, n, dt, config.observer_bandwidth_hz, config.observer_disturbance)
+        self.controller = TrackingController(self.p, self.drive, n, dt, config.gains)
+        self.ilc = IterativeLearning(n, config.learning_gain, config.learning_lead_steps,
+                                     config.learning_smooth_steps, config.learning_max_current)
+        self.learning = bool(config.learning)
+        self.supervisor = Supervisor(n, config.supervisor, self.drive.current_limit)
+        self.recorder = EventRecorder(self.names, self.kinds, self.p.R, self.p.full_lift,
+                                      single_switch=self.drive.topology == 'single_switch')
+        self.enabled = bool(config.start_enabled)
+        self.is_exhaust = np.array([k == 'exhaust' for k in self.kinds])
+        # per-valve transition state
+        self.phase = np.full(n, IDLE)
+        self.opening = np.zeros(n, dtype=bool)
+        self.j = np.zeros(n, dtype=int)           # plan sample index (negative during precharge)
+        self.n_pre = np.zeros(n, dtype=int)
+        self.plan: list[Plan | None] = [None] * n
+        self.safe_close = np.zeros(n, dtype=bool)          # current transition is a safe close
+        self.safe_close_done = np.zeros(n, dtype=bool)     # one attempt per fault episode
+        self.latch_count = np.zeros(n, dtype=int)
+        self.touched = np.zeros(n, dtype=bool)            # an impact happened during this transition
+        self.hump_m = math.radians(self.p.hump_e_deg) / self.p.pole_pairs
+        self.prev_impacts = None
+        self.speed_command = None
+        self.events: list[EventMetrics] = []
+        self.counters = {'steps': 0, 'rejected_plans': 0, 'rejected_speed_commands': 0,
+                         'nan_states': 0, 'missed_openings': 0, 'late_closings': 0, 'events': 0,
+                         'events_within_limits': 0, 'faults': 0, 'no_covering_plan_steps': 0}
+        self.log: list[str] = []
+        self.state: dict = {}
+        self.last_voltage = np.zeros(n)
+        self._engine = None
+        self.fm = FastModel(self.p)
+        self._zeros = np.zeros(n)
+        self._zeros_b = np.zeros(n, dtype=bool)
+        self._zeros_i = np.zeros(n, dtype=int)
+        self._nan = np.full(n, np.nan)
+        self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool), {})
+        self._sel_key, self._sel = None, None
+        self._timeout_steps = int(math.ceil(config.supervisor.landing_timeout_s / dt))
+        self._last_seated = self._last_at_stop = None
+
+    # -- inputs ----------------------------------------------------------------
+    def add_plan(self, plan: Plan) -> Plan:
+        try:
+            return self.store.add(plan)
+        except PlanError as e:
+            self.counters['rejected_plans'] += 1
+            self.log.append(f'plan rejected ({plan.valve_kind}/{plan.direction} @ {plan.engine_speed_rpm} rpm): {e}')
+            raise
+
+    def set_speed_command(self, rpm) -> bool:
+        ok = (not isinstance(rpm, bool) and isinstance(rpm, (int, float)) and math.isfinite(rpm)
+              and 0 < rpm <= self.cfg.max_speed_rpm)
+        if not ok:
+            self.counters['rejected_speed_commands'] += 1
+            self.log.append(f'engine-speed command {rpm!r} rejected (must be in (0, {self.cfg.max_speed_rpm}] rpm)')
+            return False
+        self.speed_command = float(rpm)
+        self.policy.set_target(float(rpm))
+        return True
+
+    def plan_requests(self, now: float, available: bool = True):
+        if self.speed_command is None and self._engine is not None and self._engine.speed_rpm > 0:
+            self.policy.set_target(self._engine.speed_rpm)
+        return self.policy.due(now, available)
+
+    def set_enabled(self, on: bool) -> str:
+        self.enabled = bool(on)
+        if on:
+            return 'enabled: valve events run'
+        return 'disabled: no opening starts; open valves still close on schedule, then all rest closed'
+
+    def reset_faults(self) -> tuple[bool, str]:
+        ok, msg = self.supervisor.reset()
+        self.safe_close_done[:] = False
+        # idle valves are re-armed from their present contact: closed → next opening, open → next closing
+        if self._last_seated is not None:
+            idle = self.phase == IDLE
+            self.scheduler.resync(idle & ~self._last_at_stop, closed=True)
+            self.scheduler.resync(idle & self._last_at_stop, closed=False)
+        return ok, msg
+
+    def pop_events(self) -> list[EventMetrics]:
+        ev, self.events = self.events, []
+        return ev
+
+    # -- helpers -----------------------------------------------------------------
+    def _precharge_steps(self, plan: Plan) -> int:
+        """Steps to ramp the coil to the plan's starting current at precharge_voltage_fraction·bus."""
+        if not self.cfg.precharge:
+            return 0
+        i0 = abs(float(plan.table[0, 4]))
+        if i0 < 0.5:
+            return 0
+        v = self.cfg.precharge_voltage_fraction * self.drive.bus_voltage
+        return int(math.ceil(self.p.L * i0 / v / self.dt))
+
+    def _begin(self, i, plan: Plan, opening: bool, t, lift, current, engine, event_deg, late, safe=False):
+        self.phase[i] = PRECHARGE
+        self.opening[i] = opening
+        self.plan[i] = plan
+        self.n_pre[i] = self._precharge_steps(plan)
+        self.j[i] = -self.n_pre[i]
+        if self.n_pre[i] == 0:
+            self.phase[i] = TRACK
+        self.safe_close[i] = safe
+        self.latch_count[i] = 0
+        self.touched[i] = False
+        self.controller.reset(self._onehot(i))
+        rpm = engine.speed_rpm
+        self.recorder.start(i, t, lift, current, opening, method=plan.method, plan_speed_rpm=plan.engine_speed_rpm,
+                            engine_cycle=engine.cycle, engine_speed_rpm=rpm, crank_angle_start_deg=engine.crank_angle_deg,
+                            event_angle_deg=event_deg, late_deg=late,
+                            t_5_95_limit=self.limits.t_5_95(rpm) if rpm > 0 else float('nan'),
+                            landing_velocity_limit=self.limits.landing_velocity_max,
+                            planned_ohmic_loss=plan.ohmic_loss, safe_close=safe)
+        if self.learning:
+            self.ilc.feedforward(i, plan.direction, id(plan), plan.table.shape[0])
+            self.ilc.begin(i, plan.table.shape[0])
+
+    def _finish(self, i, t, completed, landing_fallback, note=''):
+        m = self.recorder.finish(i, t, completed, landing_fallback, note)
+        plan = self.plan[i]
+        if self.learning and plan is not None:
+            self.ilc.end(i, plan.direction, id(plan), learn=completed and not self.supervisor.faulted()[i]
+                         and not self.safe_close[i])
+        self.phase[i] = IDLE
+        self.plan[i] = None
+        self.safe_close[i] = False
+        self.events.append(m)
+        self.counters['events'] += 1
+        self.counters['events_within_limits'] += int(m.within_limits)
+        return m
+
+    # -- the step ------------------------------------------------------------------
+    def _selection(self, rpm):
+        """Per-valve lead times and plans at this speed (cached per speed and store version)."""
+        key = (rpm, self.store.version)
+        if self._sel_key == key:
+            return self._sel
+        n, dt = self.n, self.dt
+        lead_o = np.full(n, np.nan)
+        lead_c = np.full(n, np.nan)
+        can_open = np.zeros(n, dtype=bool)
+        by_kind = {}
+        for kind in set(self.kinds):
+            po = self.store.covering(kind, 'open', rpm)
+            pc, _ = self.store.for_close(kind, rpm)
+            by_kind[kind] = (po, pc, self.store.can_open(kind, rpm))
+        for i, kind in enumerate(self.kinds):
+            po, pc, ok = by_kind[kind]
+            if po is not None:
+                lead_o[i] = po.lead_open + self._precharge_steps(po) * dt
+            if pc is not None:
+                lead_c[i] = pc.lead_close + self._precharge_steps(pc) * dt
+            can_open[i] = ok
+        self._sel_key, self._sel = key, (lead_o, lead_c, can_open, by_kind)
+        return self._sel
+
+    def step(self, m, engine=None, now: float | None = None) -> np.ndarray:
+        """Answer one measurement with the voltage of every valve for the next step."""
+        n, fm, dt = self.n, self.fm, self.dt
+        self.counters['steps'] += 1
+        if now is not None:
+            self.supervisor.heartbeat(now)
+        if engine is None:
+            engine = EngineInput(m.crank_angle_deg, m.speed_rpm, getattr(m, 'cycle', 0), m.step)
+        # extrapolate the crank to this measurement's step (the engine state may lag by a step)
+        crank, rpm = float(engine.crank_angle_deg), float(engine.speed_rpm)
+        if not (math.isfinite(crank) and math.isfinite(rpm)):
+            crank, rpm = (self._engine.crank_angle_deg, self._engine.speed_rpm) if self._engine else (0.0, 0.0)
+        if engine.step is not None and m.step is not None and m.step != engine.step:
+            crank = (crank + 6.0 * rpm * (int(m.step) - int(engine.step)) * dt) % 720.0
+        engine = EngineInput(crank, rpm, engine.cycle, m.step)
+        self._engine = engine
+        t = float(m.time)
+
+        th_m = np.asarray(m.theta_m, dtype=float)
+        i_m = np.asarray(m.current, dtype=float)
+        sensor_ok = np.isfinite(th_m) & np.isfinite(i_m)
+        all_ok = bool(sensor_ok.all())
+        if not all_ok:
+            self.counters['nan_states'] += 1
+        seated = np.asarray(m.seated, dtype=bool)
+        at_stop = np.asarray(m.at_stop, dtype=bool)
+        v_applied = finite_or(m.voltage)
+        plant_fault = np.asarray(m.fault if getattr(m, 'fault', None) is not None else self._zeros_i, dtype=int)
+        impacts = np.asarray(getattr(m, 'impact_count', self._zeros_i), dtype=np.int64)
+        new_impact = self._zeros_b if self.prev_impacts is None else impacts > self.prev_impacts
+        self.prev_impacts = impacts
+        any_impact = bool(new_impact.any())
+        if any_impact:
+            impact_v = np.where(new_impact, np.asarray(m.last_impact_velocity, dtype=float), np.nan)
+        else:
+            impact_v = self._nan
+        self._last_seated, self._last_at_stop = seated, at_stop
+        if self.scheduler.unwrapped is None:
+            self.scheduler.update_crank(crank)
+            self.scheduler.resync(at_stop, closed=False)   # valves that start open close first
+
+        th_hat, om_hat, d_hat = self.observer.update(th_m, i_m, v_applied, seated, at_stop)
+        i_f = i_m if all_ok else np.where(np.isfinite(i_m), i_m, self.observer.current)
+        lift_hat = fm.r * (th_hat - fm.seat)
+        lift_meas = fm.r * (th_m - fm.seat) if all_ok else np.where(np.isfinite(th_m), fm.r * (th_m - fm.seat),
+                                                                    lift_hat)
+        sup = self.supervisor
+        phase = self.phase
+
+        # ---- transitions in progress: advance, detect landing ------------------
+        transit_idx = np.flatnonzero(phase != IDLE)
+        if transit_idx.size:
+            self.j[transit_idx] += 1
+            tmask = phase != IDLE
+            if any_impact:
+                hard = sup.report_landing(tmask & new_impact, impact_v)
+                if hard.any():
+                    self.log.append(f'hard landing on {[self.names[i] for i in np.flatnonzero(hard)]}')
+                self.touched |= tmask & new_impact
+            for i in transit_idx.tolist():
+                plan = self.plan[i]
+                jj = self.j[i]
+                nrow = plan.table.shape[0]
+                if phase[i] == PRECHARGE and jj >= 0:
+                    phase[i] = TRACK
+                if phase[i] == TRACK and jj >= nrow:
+                    phase[i] = LANDING
+                target = at_stop[i] if self.opening[i] else seated[i]
+                self.latch_count[i] = self.latch_count[i] + 1 if (target and jj > 0) else 0
+                if self.latch_count[i] >= self.cfg.latch_confirm_steps:
+                    self._finish(i, t, True, om_hat[i] * fm.r)
+                elif jj >= nrow + self._timeout_steps:
+                    sup.report_missed_landing(self._onehot(i))
+                    self._finish(i, t, False, om_hat[i] * fm.r, note='missed landing')
+
+        # ---- reference for valves in transit ---------------------------------------
+        transit_idx = np.flatnonzero(phase != IDLE)
+        th_r = th_hat.copy()
+        om_r = np.zeros(n)
+        i_r = np.zeros(n)
+        v_r = np.zeros(n)
+        lift_r = lift_hat.copy()
+        fb = np.zeros(n, dtype=bool)
+        track = np.zeros(n, dtype=bool)
+        zero_i = np.zeros(n, dtype=bool)
+        u = du = None
+        if self.learning and transit_idx.size:
+            u, du = np.zeros(n), np.zeros(n)
+        for i in transit_idx.tolist():
+            tab = self.plan[i].table
+            ph = phase[i]
+            if ph == TRACK:
+                jj = int(self.j[i])
+                row = tab[jj]
+                th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
+                fb[i] = track[i] = True
+                if u is not None:
+                    uu = self.ilc.u.get((i, self.plan[i].direction))
+                    if uu is not None:
+                        u[i] = uu[jj]
+                        du[i] = (uu[min(jj + 1, uu.size - 1)] - uu[max(jj - 1, 0)]) / (2 * dt)
+            elif ph == PRECHARGE:
+                th_r[i], lift_r[i] = tab[0, 0], tab[0, 3]
+            else:  # LANDING: after the plan's last sample
+                th_r[i], lift_r[i] = tab[-1, 0], tab[-1, 3]
+                if self.touched[i] or abs(th_hat[i]) > self.hump_m:
+                    zero_i[i] = True     # past the far hump or touched down: the cogging latches it
+                else:
+                    fb[i] = True         # short of the hump: the PD keeps pulling it towards the contact
+        err = np.where(fb, lift_r - lift_hat, 0.0) if transit_idx.size else self._zeros
+
+        # ---- supervisor ------------------------------------------------------------
+        was = sup.faulted()
+        if sup.check_step(i_m, track, err, sensor_ok, plant_fault) or sup.global_faults:
+            faulted = sup.faulted()
+        else:
+            faulted = was
+        newly = faulted & ~was
+        may = sup.may_actuate()
+        if newly.any():
+            self.counters['faults'] += int(newly.sum())
+            for i in np.flatnonzero(newly).tolist():
+                self.log.append(f'{self.names[i]}: fault '
+                                f'{fault_names(int(sup.faults[i]) | sup.global_faults)} -> de-energised')
+        if faulted.any() and transit_idx.size:
+            # abort transitions of faulted valves (a safe close survives only faults that allow actuation)
+            for i in transit_idx.tolist():
+                if not faulted[i] or (self.safe_close[i] and may[i] and not newly[i]):
+                    continue
+                self._finish(i, t, False, om_hat[i] * fm.r, note='aborted: ' + sup.summary())
+                fb[i] = track[i] = False
+            transit_idx = np.flatnonzero(phase != IDLE)
+        idle = phase == IDLE
+
+        # ---- scheduling ------------------------------------------------------------
+        lead_o, lead_c, can_open, by_kind = self._selection(rpm) if rpm > 0 else self._no_sel
+        if not can_open.all():
+            self.counters['no_covering_plan_steps'] += 1
+        can = can_open & ~faulted if self.enabled else self._zeros_b
+        ok_idle = idle & ~faulted
+        dec = self.scheduler.step(crank, rpm if rpm > 0 else 1e-9, dt, lead_o, lead_c,
+                                  ok_idle & seated, ok_idle & at_stop, can)
+        started = []
+        if dec.missed_open.any():
+            for i in np.flatnonzero(dec.missed_open).tolist():
+                if faulted[i] or not self.enabled:
+                    continue
+                self.counters['missed_openings'] += 1
+                why = 'no covering plan' if not can_open[i] else 'not latched or late'
+                self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
+        for i in np.flatnonzero(dec.start_open).tolist():
+            self._begin(i, by_kind[self.kinds[i]][0], True, t, lift_meas[i], i_f[i], engine,
+                        dec.event_deg[i], dec.late_deg[i])
+            started.append(i)
+        for i in np.flatnonzero(dec.start_close).tolist():
+            if dec.late_deg[i] > self.cfg.timing.max_late_deg:
+                self.counters['late_closings'] += 1
+            self._begin(i, by_kind[self.kinds[i]][1], False, t, lift_meas[i], i_f[i], engine,
+                        dec.event_deg[i], dec.late_deg[i])
+            started.append(i)
+        # ---- safe close of faulted valves latched open -------------------------------
+        if faulted.any():
+            for i in np.flatnonzero(faulted & may & at_stop & idle & ~self.safe_close_done).tolist():
+                self.safe_close_done[i] = True
+                pc = self.store.for_close(self.kinds[i], rpm if rpm > 0 else 1e9)[0]
+                if pc is None:
+                    self.log.append(f'{self.names[i]}: faulted open and no close plan: left latched open')
+                    continue
+                self.log.append(f'{self.names[i]}: safe close')
+                self._begin(i, pc, False, t, lift_meas[i], i_f[i], engine, float('nan'), 0.0, safe=True)
+                self.scheduler.resync(self._onehot(i))
+                started.append(i)
+        for i in started:
+            if phase[i] == TRACK:        # no precharge: sample 0 now
+                row = self.plan[i].table[0]
+                th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
+                fb[i] = True
+        transit = phase != IDLE
+        any_transit = bool(transit.any())
+
+        # ---- control ---------------------------------------------------------------
+        if any_transit:
+            out = self.controller.compute(transit, th_r, om_r, i_r, v_r, th_hat, om_hat, d_hat, i_f, u, du, fb)
+            v = out.voltage
+            i_ref = out.current_ref
+            pre = phase == PRECHARGE
+            if pre.any():
+                for i in np.flatnonzero(pre).tolist():
+                    i0 = float(self.plan[i].table[0, 4])
+                    rem = max(int(-self.j[i]), 1) * dt
+                    vv = fm.R * i0 + fm.L * (i0 - i_f[i]) / rem
+                    v[i] = min(max(vv, -self.drive.bus_voltage), self.drive.bus_voltage)
+                    i_ref[i] = i0
+                self.controller.reset(pre)
+            if zero_i.any():   # current loop to zero (P only), no back-EMF or position terms
+                v = np.where(zero_i, np.clip(-self.controller.kp_i * i_f, -self.drive.bus_voltage,
+                                             self.drive.bus_voltage), v)
+                i_ref = np.where(zero_i, 0.0, i_ref)
+                self.controller.reset(zero_i)
+            if faulted.any():
+                v = np.where(~faulted | self.safe_close, v, 0.0)
+            if not all_ok:
+                v = np.where(np.isfinite(v), v, 0.0)
+        else:
+            v = self._zeros.copy()
+            i_ref = self._zeros
+            self.controller.reset()
+
+        # ---- metrics, learning records ----------------------------------------------
+        self.recorder.update(t, lift_meas, lift_r, i_f, v_applied, impact_v)
+        if self.learning and any_transit:
+            for i in np.flatnonzero(transit & (phase == TRACK)).tolist():
+                self.ilc.record(i, int(self.j[i]), float(out.feedback_current[i]))
+
+        self.state = dict(step=m.step, time=t, reference_lift=lift_r, feedback_lift=lift_hat,
+                          reference_velocity=om_r, feedback_velocity=om_hat, reference_current=i_ref,
+                          feedback_current=i_f, output_voltage=v, transit=transit, faulted=faulted,
+                          seated=seated, at_stop=at_stop, disturbance=d_hat)
+        self.last_voltage = v
+        return v
+
+    def controller_state(self) -> dict:
+        """The last step's ControllerState fields (SI units; velocities in m/s)."""
+        s = self.state
+        if not s:
+            return {}
+        r = self.fm.r
+        transit, faulted = s['transit'], s['faulted']
+        mode = np.where(s['seated'], MODE_LATCHED_CLOSED, np.where(s['at_stop'], MODE_LATCHED_OPEN, MODE_FAULT))
+        mode = np.where(transit, np.where(self.opening, MODE_OPENING, MODE_CLOSING), mode)
+        mode = np.where(faulted & ~transit, MODE_FAULT, mode)
+        if not self.enabled:
+            mode = np.where(~transit & ~faulted, MODE_DISABLED, mode)
+        return dict(step=s['step'], time=s['time'], reference_lift=s['reference_lift'],
+                    feedback_lift=s['feedback_lift'], error_lift=s['reference_lift'] - s['feedback_lift'],
+                    reference_velocity=r * s['reference_velocity'], feedback_velocity=r * s['feedback_velocity'],
+                    reference_current=s['reference_current'], feedback_current=s['feedback_current'],
+                    output_voltage=s['output_voltage'], mode=mode.astype(np.uint8))
+
+    def _onehot(self, i):
+        m = np.zeros(self.n, dtype=bool)
+        m[i] = True
+        return m
+
+    # -- reporting -------------------------------------------------------------------
+    def positions(self) -> list[str]:
+        """Per valve: 'closed', 'open', 'opening', 'closing' or 'stranded' (de-energised in between)."""
+        out = []
+        seated, at_stop = self._last_seated, self._last_at_stop
+        for i in range(self.n):
+            if self.phase[i] != IDLE:
+                out.append('opening' if self.opening[i] else 'closing')
+            elif seated is None:
+                out.append('unknown')
+            else:
+                out.append('closed' if seated[i] else 'open' if at_stop[i] else 'stranded')
+        return out
+
+    def status(self) -> dict:
+        sup = self.supervisor
+        pos = self.positions()
+        return dict(faults=sup.summary(),
+                    per_valve={self.names[i]: {'faults': fault_names(int(sup.faults[i]) | sup.global_faults),
+                                               'position': pos[i]}
+                               for i in range(self.n) if sup.faults[i] or sup.global_faults},
+                    counters=dict(self.counters), enabled=self.enabled,
+                    plans={f'{k}/{d}': [pl.engine_speed_rpm for pl in self.store.plans(k, d)]
+                           for k in ('intake', 'exhaust') for d in ('open', 'close')})
