@@ -1,6 +1,25 @@
-"""Shared helpers for the ctamd_driver core tests (plain pytest, no rclpy)."""
+"""Shared helpers for the ctamd_driver core tests (plain pytest, no rclpy).
+
+Closed-loop tests need ctamd_sim (EngineSim) and ctamd_planner (the real
+Nelder–Mead plans); they are skipped when those packages are not importable.
+Planner solutions are cached in pytest's cache folder, keyed by the model
+digest, the request and a hash of the planner's source (so a planner change
+re-solves).
+"""
+import hashlib
+import os
+import pickle
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+_SRC = Path(__file__).resolve().parents[2]
+for _pkg in ('ctamd_model', 'ctamd_sim', 'ctamd_planner', 'ctamd_driver'):
+    _p = str(_SRC / _pkg)
+    if (_SRC / _pkg).is_dir() and _p not in sys.path:
+        sys.path.append(_p)
 
 from ctamd_model import ActuatorParams, DriveParams, ValveLimits
 from ctamd_driver.plans import Plan
@@ -37,3 +56,117 @@ def drive():
 @pytest.fixture
 def limits():
     return ValveLimits()
+
+
+# -- real plans from ctamd_planner -------------------------------------------------
+def _planner_source_hash():
+    import ctamd_planner
+    h = hashlib.sha256()
+    for f in sorted(Path(ctamd_planner.__file__).parent.glob('*.py')):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, max_evaluations=20000):
+    """A ctamd_driver Plan from the planner's Nelder–Mead solution (cached on disk)."""
+    from ctamd_driver.plans import Plan
+    key = hashlib.sha256(repr((suite.digest(), rpm, direction, kind, dt, max_evaluations,
+                               _planner_source_hash())).encode()).hexdigest()[:20]
+    path = Path(cache_dir) / f'{key}.pkl' if cache_dir else None
+    if path is not None and path.exists():
+        d = pickle.loads(path.read_bytes())
+    else:
+        from ctamd_planner.optimiser import nelder_mead
+        from ctamd_planner.phase_plane import PhaseGrid, Problem
+        from ctamd_planner.plan import plan_from_profile
+        prob = Problem(suite, float(rpm), direction, kind)
+        g = PhaseGrid(prob)
+        nm = nelder_mead(g, max_evaluations=max_evaluations)
+        pl = plan_from_profile('nelder_mead', g, nm.profile, evaluations=nm.evaluations, wall_time=nm.wall_time)
+        smp = pl.sample(1.0 / dt)
+        met = pl.metrics()
+        d = dict(valve_kind=kind, direction=direction, engine_speed_rpm=float(rpm),
+                 **{k: smp[k] for k in ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')},
+                 method='nelder_mead', topology=suite.drive.topology, params_digest=suite.digest(),
+                 ohmic_loss=met['ohmic_loss'], feasible=bool(nm.profile.feasible))
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(pickle.dumps(d))
+    d = dict(d)
+    d.pop('feasible', None)
+    return Plan.from_arrays(**d)
+
+
+@pytest.fixture(scope='session')
+def plan_cache(request):
+    return request.config.cache.mkdir('ctamd_driver_plans')
+
+
+@pytest.fixture(scope='session')
+def plans_6000(plan_cache):
+    """Open and close plans at 6000 rpm for both valve kinds (intake = exhaust without gas)."""
+    pytest.importorskip('ctamd_planner.optimiser')
+    from ctamd_model import SuiteParams
+    suite = SuiteParams()
+    out = []
+    for d in ('open', 'close'):
+        base = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
+        out.append(base)
+        ex = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
+        ex.valve_kind = 'exhaust'
+        out.append(ex)
+    return out
+
+
+NOMINAL_SENSORS = {'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False,
+                   'crank.initial_speed_rpm': 6000.0}
+DISTURBED = {'friction.viscous': 1e-4, 'friction.coulomb': 0.02, 'mismatch.Kc': 0.9,
+             'gas.force_peak': 200.0, 'gas.window_start_deg': 0.0}
+
+
+def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, hook=None):
+    """Run EngineSim + DriverCore in-process; returns (core, sim, events).
+
+    hook(k, core, sim, measurement, voltage) -> voltage may inspect or alter each step.
+    """
+    pytest.importorskip('ctamd_sim.engine_sim')
+    from ctamd_sim.engine_sim import EngineSim
+    from ctamd_driver.driver_core import DriverConfig, DriverCore
+    sc = dict(NOMINAL_SENSORS)
+    sc.update(sim_config or {})
+    if names:
+        sc['valves.names'] = list(names)
+    sim = EngineSim(sc)
+    core = DriverCore(sim.valve_names, sim.suite, driver_config or DriverConfig())
+    for p in plans:
+        core.add_plan(p.__class__.from_arrays(p.valve_kind, p.direction, p.engine_speed_rpm, p.time, p.theta_m,
+                                              p.omega_m, p.alpha_m, p.lift, p.current, p.voltage, method=p.method,
+                                              topology=p.topology, params_digest=p.params_digest,
+                                              ohmic_loss=p.ohmic_loss))
+    m = sim.measurement
+    steps = int(round(cycles * 720.0 / (6.0 * sim.engine_speed_rpm) / sim.dt))
+    events = []
+    for k in range(steps):
+        v = core.step(m)
+        if hook is not None:
+            v = hook(k, core, sim, m, v)
+        m = sim.step(v)
+        events += core.pop_events()
+    return core, sim, events
+
+
+def print_events(title, events):
+    """One line per (valve kind, direction): worst 5–95 %, landing, loss vs plan, tracking error."""
+    print(f'\n{title}  [{len(events)} events]')
+    groups = {}
+    for e in events:
+        groups.setdefault((e.valve_kind, e.direction), []).append(e)
+    for (kind, d), es in sorted(groups.items()):
+        t = [e.t_5_95 for e in es]
+        v = [e.landing_velocity for e in es]
+        r = [e.ohmic_ratio for e in es]
+        print(f'  {kind:7s} {d:5s} n={len(es):2d}  t5-95 {min(t) * 1e3:.3f}..{max(t) * 1e3:.3f} ms  '
+              f'landing {min(v):.3f}..{max(v):.3f} m/s  E {np.mean([e.ohmic_loss for e in es]):.4f} J '
+              f'(plan {es[0].planned_ohmic_loss:.4f}; ratio {min(r):.3f}..{max(r):.3f})  '
+              f'supply {np.mean([e.supply_energy for e in es]):.3f} J  '
+              f'max err {max(e.max_tracking_error for e in es) * 1e6:.0f} um')

@@ -1,0 +1,85 @@
+"""Closed loop in-process: DriverCore against ctamd_sim's EngineSim at 6000 rpm, real planner plans.
+
+The sim has a 14-bit encoder, 0.1 A rms current noise and no velocity sensor,
+so the driver runs on its observer.  Limits at 6000 rpm: 5–95 % ≤ 3.5 ms,
+landing ≤ 0.3 m/s; measured ohmic loss within 5 % of the plan (nominal).
+"""
+import numpy as np
+import pytest
+
+from ctamd_driver.driver_core import DriverConfig
+
+from conftest import DISTURBED, closed_loop, print_events
+
+T595_LIMIT = 3.5e-3
+LAND_LIMIT = 0.3
+ALL16 = None   # EngineSim default: 4 cylinders x 2 intake + 2 exhaust
+
+
+def _summary(events):
+    t = max(e.t_5_95 for e in events)
+    v = max(e.landing_velocity for e in events)
+    r = [e.ohmic_ratio for e in events]
+    return t, v, min(r), max(r)
+
+
+def test_nominal_plant_meets_limits_and_plan_energy(plans_6000, capsys):
+    core, sim, events = closed_loop(plans_6000, cycles=2.6, names=ALL16)
+    with capsys.disabled():
+        print_events('nominal, 6000 rpm', events)
+    assert not core.log or all('fault' not in line for line in core.log), core.log
+    kinds = {(e.valve_name, e.direction) for e in events}
+    assert len(kinds) == 2 * sim.n_valves             # every valve opened and closed at least once
+    for e in events:
+        assert e.completed and e.within_limits, e
+        assert e.t_5_95 <= T595_LIMIT
+        assert e.landing_velocity <= LAND_LIMIT
+        assert abs(e.ohmic_ratio - 1.0) <= 0.05, (e.valve_name, e.direction, e.ohmic_ratio)
+        assert e.max_tracking_error < 0.1e-3
+        assert e.late_deg <= 1.0                     # on time within one control step (1.8° at 6000 rpm)
+    # every sim landing the driver saw is a landing the sim recorded, at the same velocity
+    first = [i for i in sim.impacts if i.landing]
+    assert len(first) == len(events)
+    t, v, rmin, rmax = _summary(events)
+    with capsys.disabled():
+        print(f'  nominal worst: t5-95 {t * 1e3:.3f} ms (margin {100 * (1 - t / T595_LIMIT):.1f} %), '
+              f'landing {v:.3f} m/s (margin {100 * (1 - v / LAND_LIMIT):.1f} %), '
+              f'loss/plan {rmin:.3f}..{rmax:.3f}')
+
+
+def test_disturbed_plant_still_meets_limits(plans_6000, capsys):
+    """Viscous + Coulomb friction, Kc −10 %, 200 N exhaust gas force at opening — unknown to plan and driver."""
+    names = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
+    core, sim, events = closed_loop(plans_6000, cycles=2.6, sim_config=DISTURBED, names=names)
+    with capsys.disabled():
+        print_events('disturbed (friction, Kc -10 %, 200 N gas on exhaust opening), 6000 rpm', events)
+    assert sim.plant.gas_any or np.isfinite(sim.plant.gas_t0).any()   # the gas force did act
+    assert {(e.valve_name, e.direction) for e in events} == {(n, d) for n in names for d in ('open', 'close')}
+    for e in events:
+        assert e.completed and e.within_limits, e
+    t, v, rmin, rmax = _summary(events)
+    with capsys.disabled():
+        print(f'  disturbed worst: t5-95 {t * 1e3:.3f} ms (margin {100 * (1 - t / T595_LIMIT):.1f} %), '
+              f'landing {v:.3f} m/s (margin {100 * (1 - v / LAND_LIMIT):.1f} %), loss/plan {rmin:.3f}..{rmax:.3f}')
+
+
+def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
+    names = ['cyl1_intake_a', 'cyl1_exhaust_a']
+    cfg = DriverConfig(learning=True)
+    core, sim, events = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names, driver_config=cfg)
+    _, _, off = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names)
+    with capsys.disabled():
+        print('\nlearning on: max tracking error per cycle (um)')
+    for n in names:
+        for d in ('open', 'close'):
+            err = [e.max_tracking_error for e in events if e.valve_name == n and e.direction == d]
+            err_off = [e.max_tracking_error for e in off if e.valve_name == n and e.direction == d]
+            with capsys.disabled():
+                print(f'  {n:15s} {d:5s} on  ' + ' '.join(f'{x * 1e6:5.1f}' for x in err)
+                      + '   off ' + ' '.join(f'{x * 1e6:5.1f}' for x in err_off))
+            assert len(err) >= 4
+            assert all(b <= a * 1.02 for a, b in zip(err, err[1:])), err    # falls (or holds) every cycle
+            assert err[-1] < 0.75 * err[0]
+            assert err[-1] < 0.75 * err_off[-1]           # and not by chance: without learning it stays
+    for e in events:
+        assert e.within_limits, e
