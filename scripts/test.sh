@@ -55,32 +55,81 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1
 log "ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE RMW_IMPLEMENTATION=$RMW_IMPLEMENTATION ($CTAMD_ROS_ROUTE)"
 
-# Paths: the ones given on the command line, else tests/ + ros_ws/src/*/test.
-paths=()
+# Suites: the paths given on the command line (one pytest run), else one
+# pytest run per test folder: each ros_ws/src/PKG/test, each tests/SUB/ and the
+# test files directly in tests/. Separate runs keep the default import mode
+# working (a test may `from conftest import helper`; two packages may both
+# have test/conftest.py or test/test_node.py) and isolate rclpy state.
+suites=()
+have_paths=0
 for a in "$@"; do
-  case "$a" in -*) ;; *) [ -e "${a%%::*}" ] && paths+=("$a") ;; esac
+  case "$a" in -*) ;; *) [ -e "${a%%::*}" ] && have_paths=1 ;; esac
 done
-if [ "${#paths[@]}" -eq 0 ]; then
-  [ -d tests ] && paths+=(tests)
-  for t in ros_ws/src/*/test; do [ -d "$t" ] && paths+=("$t"); done
-  if [ "${#paths[@]}" -eq 0 ]; then
-    log "ERROR: no test folders (tests/ or ros_ws/src/*/test) found"
+has_tests() { [ -n "$(find "$@" -name 'test_*.py' -o -name '*_test.py' 2>/dev/null | head -n 1)" ]; }
+if [ "$have_paths" = 0 ]; then
+  if [ -d tests ]; then
+    top=""
+    for f in tests/test_*.py tests/*_test.py; do [ -f "$f" ] && top="$top $f"; done
+    [ -n "$top" ] && suites+=("${top# }")
+    for d in tests/*/; do
+      d="${d%/}"
+      case "$(basename "$d")" in __pycache__|.*) continue ;; esac
+      has_tests "$d" && suites+=("$d")
+    done
+  fi
+  for t in ros_ws/src/*/test; do
+    [ -d "$t" ] && has_tests "$t" && suites+=("$t")
+  done
+  if [ "${#suites[@]}" -eq 0 ]; then
+    log "ERROR: no test files in tests/ or ros_ws/src/*/test"
     exit 1
   fi
-  set -- "$@" "${paths[@]}"
+else
+  suites+=("")
 fi
 
-log "python -m pytest $*"
-set +e
-# --import-mode=importlib: test files of different packages may share a base
-# name (test_node.py, ...); the packages themselves come from PYTHONPATH
-# (ros_ws/install, set by env.sh), not from the source tree.
-python -m pytest -p no:cacheprovider --rootdir "$ROOT" --import-mode=importlib \
-  --timeout "${CTAMD_TEST_TIMEOUT:-600}" -ra "$@"
-rc=$?
-set -e
-if [ "$rc" -eq 5 ]; then
+results="$(mktemp -d)"
+trap 'rm -rf "$results"' EXIT
+failed_suites=()
+n=0
+for suite in "${suites[@]}"; do
+  n=$((n + 1))
+  # shellcheck disable=SC2206
+  targets=($suite)
+  log "[$n/${#suites[@]}] python -m pytest ${targets[*]} $*"
+  set +e
+  python -m pytest -p no:cacheprovider --rootdir "$ROOT" \
+    --timeout "${CTAMD_TEST_TIMEOUT:-600}" -ra --junitxml "$results/$n.xml" \
+    "$@" "${targets[@]}"
+  rc=$?
+  set -e
+  if [ "$rc" -ne 0 ] && [ "$rc" -ne 5 ]; then failed_suites+=("${suite:-$*} (exit $rc)"); fi
+  if [ "$rc" -eq 5 ]; then log "no tests collected in ${suite:-$*}"; fi
+done
+
+# One closing line over all runs: "total: N passed, N failed, N skipped".
+summary="$(python - "$results" <<'EOF'
+import glob, sys, xml.etree.ElementTree as ET
+tot = fail = skip = 0
+for path in glob.glob(sys.argv[1] + '/*.xml'):
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        continue
+    for ts in ([root] if root.tag == 'testsuite' else root.iter('testsuite')):
+        tot += int(ts.get('tests', 0))
+        fail += int(ts.get('failures', 0)) + int(ts.get('errors', 0))
+        skip += int(ts.get('skipped', 0))
+print(tot, tot - fail - skip, fail, skip)
+EOF
+)"
+read -r total passed nfailed skipped <<<"$summary"
+for f in "${failed_suites[@]+"${failed_suites[@]}"}"; do log "FAILED: $f"; done
+if [ "$total" -eq 0 ]; then
   log "ERROR: pytest collected no tests"
+  echo "total: 0 passed, 0 failed"
   exit 1
 fi
-exit "$rc"
+echo "total: $passed passed, $nfailed failed, $skipped skipped"
+if [ "${#failed_suites[@]}" -gt 0 ]; then exit 1; fi
+exit 0
