@@ -188,9 +188,10 @@ class PhaseGrid:
         dens = [4.0, 1.0, 1.0, 1.0, 2.0]   # the start from rest and the final ramp-down need resolution
         total = sum(w * abs(p1 - p0) for w, p0, p1 in zip(dens, pts[:-1], pts[1:]))
         nodes = [np.array([th_start])]
-        for w, p0, p1 in zip(dens, pts[:-1], pts[1:]):
+        for k, (w, p0, p1) in enumerate(zip(dens, pts[:-1], pts[1:])):
             n = max(2, int(round(prob.n_grid * w * abs(p1 - p0) / total)))
-            nodes.append(np.linspace(p0, p1, n + 1)[1:])
+            u = np.linspace(0.0, 1.0, n + 1)[1:]
+            nodes.append(p0 + (p1 - p0) * u)
         self.i_far = sum(len(x) for x in nodes) - 1
         nodes.append(np.linspace(th_far, th_end, self.TAIL_INTERVALS + 1)[1:])
         self.theta = np.concatenate(nodes)
