@@ -204,6 +204,21 @@ class DriverCore:
             self.scheduler.resync(idle & self._last_at_stop, closed=False)
         return ok, msg
 
+    def check_stale(self, now: float) -> bool:
+        """Wall-clock watchdog (call periodically): True when STALE_STATE newly tripped.
+
+        From then on every valve is de-energised (the next answered state gets
+        0 V everywhere); the node also publishes zero_command() at once.
+        """
+        tripped = self.supervisor.check_stale(now)
+        if tripped:
+            self.counters['faults'] += self.n
+            self.log.append(self.supervisor.log[-1] + ' -> all valves de-energised')
+        return tripped
+
+    def zero_command(self) -> np.ndarray:
+        return np.zeros(self.n)
+
     def pop_events(self) -> list[EventMetrics]:
         ev, self.events = self.events, []
         return ev

@@ -124,10 +124,12 @@ DISTURBED = {'friction.viscous': 1e-4, 'friction.coulomb': 0.02, 'mismatch.Kc': 
              'gas.force_peak': 200.0, 'gas.window_start_deg': 0.0}
 
 
-def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, hook=None):
+def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, hook=None, measure_hook=None,
+                steps=None):
     """Run EngineSim + DriverCore in-process; returns (core, sim, events).
 
-    hook(k, core, sim, measurement, voltage) -> voltage may inspect or alter each step.
+    hook(k, core, sim, measurement, voltage) -> voltage may inspect or alter each step;
+    measure_hook(k, core, sim, measurement) -> measurement may alter what the driver sees.
     """
     pytest.importorskip('ctamd_sim.engine_sim')
     from ctamd_sim.engine_sim import EngineSim
@@ -144,9 +146,12 @@ def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, 
                                               topology=p.topology, params_digest=p.params_digest,
                                               ohmic_loss=p.ohmic_loss))
     m = sim.measurement
-    steps = int(round(cycles * 720.0 / (6.0 * sim.engine_speed_rpm) / sim.dt))
+    if steps is None:
+        steps = int(round(cycles * 720.0 / (6.0 * sim.engine_speed_rpm) / sim.dt))
     events = []
     for k in range(steps):
+        if measure_hook is not None:
+            m = measure_hook(k, core, sim, m)
         v = core.step(m)
         if hook is not None:
             v = hook(k, core, sim, m, v)
