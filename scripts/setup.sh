@@ -172,9 +172,14 @@ fi
 [ -f "$LOCK" ] || die "no lock file for $PYTAG ($LOCK); create it with: bash scripts/setup.sh --relock"
 
 # ---------------------------------------------------------------- venv
-venv_ok() { [ -x "$VENV/bin/python" ] && python_ok "$VENV/bin/python" "${PYVER#3.}"; }
+# A venv is not relocatable: its activate script and entry points name its
+# path, so a moved repo gets a new one.
+venv_ok() {
+  [ -x "$VENV/bin/python" ] && python_ok "$VENV/bin/python" "${PYVER#3.}" &&
+    grep -qF "$VENV" "$VENV/bin/activate" 2>/dev/null
+}
 if [ -d "$VENV" ] && ! venv_ok; then
-  log "existing .venv is broken or not Python $PYVER; recreating it"
+  log "existing .venv is broken, moved or not Python $PYVER; recreating it"
   rm -rf "$VENV"
 fi
 if [ ! -d "$VENV" ]; then
@@ -185,7 +190,7 @@ VPY="$VENV/bin/python"
 
 # ---------------------------------------------------------------- packages
 PIP_STAMP="$VENV/.ctamd-pip-stamp"
-want_pip_stamp="v$SETUP_VERSION $(sha256sum "$LOCK" | cut -d' ' -f1) $("$VPY" -c 'import sys; print(sys.version.split()[0])')"
+want_pip_stamp="v$SETUP_VERSION $(sha256sum "$LOCK" | cut -d' ' -f1) $("$VPY" -c 'import sys; print(sys.version.split()[0])') $VENV"
 if [ "$FORCE" = 0 ] && [ -f "$PIP_STAMP" ] && [ "$(cat "$PIP_STAMP")" = "$want_pip_stamp" ]; then
   log "python packages up to date (lock $(basename "$LOCK") unchanged)"
 else
