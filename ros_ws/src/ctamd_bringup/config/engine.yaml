@@ -28,6 +28,6 @@
       limits:
         ref_rpm: 6000.0
         t_5_95_at_ref: 3.5e-3
-        max_total_crank_deg: 180.0
+        max_total_crank_deg: 240.0
         landing_velocity_max: 0.3
         min_lift: 8.0e-3

@@ -24,6 +24,6 @@ drive:
 limits:
   ref_rpm: 6000.0
   t_5_95_at_ref: 3.5e-3       # s, 5–95 % lift time at ref_rpm (scales with 1/rpm)
-  max_total_crank_deg: 180.0  # crank deg allowed for the whole seat→stop transition
+  max_total_crank_deg: 240.0  # crank deg allowed for the whole seat→stop transition (6.67 ms at 6000 rpm)
   landing_velocity_max: 0.3   # m/s
   min_lift: 8.0e-3            # m

@@ -203,11 +203,18 @@ class ValveLimits:
     3.5 ms; the whole transition (seat to stop) must fit the event's window of
     ``max_total_crank_deg`` crank degrees; the seating/landing velocity must
     not exceed ``landing_velocity_max``.
+
+    Why 240° for the whole transition: the two 5 % tails are slow by physics,
+    not by choice — the coil current can only rise at V/L ≈ 190 A/ms once the
+    seat lets go, and the valve crosses the far cogging hump at ~0.12 m/s so
+    it latches.  Together they take ~2.4 ms at 6000 rpm, so a 180° (5 ms)
+    window would bind before the 5–95 % limit does and cost ~4× the loss.
+    240° (6.67 ms) lets the 5–95 % limit bind, as a cam's 240–260° event would.
     """
 
     ref_rpm: float = 6000.0
     t_5_95_at_ref: float = 3.5e-3        # s
-    max_total_crank_deg: float = 180.0   # crank deg for seat→stop
+    max_total_crank_deg: float = 240.0   # crank deg for seat→stop (6.67 ms at 6000 rpm)
     landing_velocity_max: float = 0.3    # m/s
     min_lift: float = 8.0e-3             # m, the lift the valve must reach
 

@@ -44,7 +44,7 @@ def test_limits_scale_with_engine_speed_and_reject_bad_speeds():
     lim = ValveLimits()
     assert lim.t_5_95(6000) == pytest.approx(3.5e-3)
     assert lim.t_5_95(3000) == pytest.approx(7.0e-3)
-    assert lim.total_time(6000) == pytest.approx(5e-3)
+    assert lim.total_time(6000) == pytest.approx(240 / 36000)
     for bad in (0.0, -100.0, float('nan'), float('inf')):
         with pytest.raises(ParameterError, match='engine speed'):
             lim.t_5_95(bad)
