@@ -1,0 +1,61 @@
+"""Fault codes (equal to ctamd_interfaces/ActuatorState FAULT_*) and per-valve masks."""
+from __future__ import annotations
+
+import numpy as np
+
+FAULT_NONE = 0
+FAULT_STUCK = 1
+FAULT_OPEN_CIRCUIT = 2
+FAULT_SENSOR_DROPOUT = 3
+FAULT_OVERCURRENT_TRIP = 4
+FAULT_NAMES = {FAULT_NONE: 'none', FAULT_STUCK: 'stuck', FAULT_OPEN_CIRCUIT: 'open_circuit',
+               FAULT_SENSOR_DROPOUT: 'sensor_dropout', FAULT_OVERCURRENT_TRIP: 'overcurrent_trip'}
+FAULT_CODES = {v: k for k, v in FAULT_NAMES.items()}
+# The one code reported per valve when several faults are active.
+PRIORITY = (FAULT_OVERCURRENT_TRIP, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FAULT_SENSOR_DROPOUT)
+
+
+class FaultState:
+    """Boolean masks per fault kind; several may be active on one valve."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.masks = {c: np.zeros(n, dtype=bool) for c in PRIORITY}
+
+    def clear(self, idx=slice(None)):
+        for m in self.masks.values():
+            m[idx] = False
+
+    def set(self, idx, code: int):
+        if code == FAULT_NONE:
+            self.clear(idx)
+        elif code in self.masks:
+            self.masks[code][idx] = True
+        else:
+            raise ValueError(f'unknown fault code {code!r}; known: {FAULT_NAMES}')
+
+    @property
+    def stuck(self):
+        return self.masks[FAULT_STUCK]
+
+    @property
+    def open_circuit(self):
+        return self.masks[FAULT_OPEN_CIRCUIT]
+
+    @property
+    def dropout(self):
+        return self.masks[FAULT_SENSOR_DROPOUT]
+
+    @property
+    def tripped(self):
+        return self.masks[FAULT_OVERCURRENT_TRIP]
+
+    def codes(self) -> np.ndarray:
+        """One uint8 code per valve (highest priority active fault)."""
+        out = np.zeros(self.n, dtype=np.uint8)
+        for c in reversed(PRIORITY):
+            out[self.masks[c]] = c
+        return out
+
+    def any(self) -> bool:
+        return any(m.any() for m in self.masks.values())

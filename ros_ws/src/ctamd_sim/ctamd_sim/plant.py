@@ -1,0 +1,401 @@
+"""The CTAMD plant of every valve: vectorised fixed-step RK4 with event-based contacts.
+
+States per valve (numpy arrays of shape (n,)): θm (rad), ωm (rad/s), I (A):
+
+    J_eq·θ̈m = Kc·f_c(θe) + Kt·f_e(θe)·I + T_d          (T_d: friction, gas force)
+    L·dI/dt  = V − R·I − Kt·f_e(θe)·θ̇m
+
+(identical to ctamd_model.state_derivative; test_plant checks that).
+
+**Integrator.**  One control step dt (default 50 µs) is split into a fixed
+number of classic RK4 sub-steps (default 4, h = 12.5 µs), with the voltage held
+over the control step (zero-order hold).  The fastest dynamics are smooth and
+far slower than h: the electrical time constant L/R ≈ 1.9 ms, the small-swing
+mechanical period ≈ 6.6 ms, the fastest electrical-angle rate ≈ 1000 rad/s
+(h·ω_e ≈ 0.01).  So an explicit 4th-order scheme is accurate to ~1e-10 rad per
+stroke and, with no stiff contact spring, stable with a large margin; a
+variable-step solver (solve_ivp) per control step would cost ~1000× more.
+Everything is vectorised across valves: one numpy call serves all of them.
+
+**Contacts** (seat θm,seat and open stop θm,stop, ±92° el by default) are events,
+not springs: a sub-step whose end lies beyond a contact is re-integrated from
+its start with a partial RK4 step τ found by Newton's method on θ(τ) = θ_c, so
+the impact happens at the contact exactly.  The velocity there (the velocity
+just before contact) is recorded as the impact velocity; the valve rebounds
+with −e·ω and latches (ω = 0, θ = θ_c) once the rebound is slower than
+``latch_velocity``.  A latched valve stays put — the contact carries whatever
+torque pushes it in (cogging, gas force) — and is released at the start of a
+sub-step when the net torque pulls it off the contact.  The current keeps
+evolving while latched (with no back-EMF).
+
+**One-sign drives** pass ``sig`` (per valve 0 or ±1): where I = 0 and the
+current would move to the wrong sign, dI/dt = 0 (the diodes block and the
+coil floats).  A current that reaches zero inside a sub-step is an event too:
+located in time, set to exactly 0, then blocked.  After every sub-step any
+s·I < 0 left is projected to 0, so the current never takes the wrong sign.
+
+The energies are integrated with the same RK4 weights: q = ∫I dt and
+w = ∫I² dt per sub-step give the ohmic loss R·w and the supply/clamp energies
+c·q (c: power per ampere from the drive, constant over a sub-step).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ctamd_model import ActuatorParams
+
+SEAT, FREE, STOP = -1, 0, 1
+MAX_EVENTS_PER_SUBSTEP = 16
+
+
+class Plant:
+    def __init__(self, p: ActuatorParams, n: int, *, restitution=0.0, latch_velocity=2e-3,
+                 viscous=0.0, coulomb=0.0, coulomb_smoothing=0.5, gas_force_peak=0.0, gas_decay=3e-4):
+        self.p = p
+        self.n = n
+        self.pp = float(p.pole_pairs)
+        cs, es = p.cogging_shape, p.electrical_shape
+        self.fast = (cs.kind == 'sinusoidal' and es.kind == 'sinusoidal' and cs.order == 2 and es.order == 1)
+        self.kc2 = 2.0 * p.Kc * float(cs.sign)     # Kc·sign·sin2x = kc2·sin x·cos x
+        self.kt = p.Kt * float(es.sign)
+        self.Kc, self.Kt = p.Kc, p.Kt
+        self.cs, self.es = cs, es
+        self.R, self.invL, self.invJ = p.R, 1.0 / p.L, 1.0 / p.J_eq
+        self.r = p.r
+        self.th_seat, self.th_stop = p.theta_m_seat, p.theta_m_stop
+        self.e = float(restitution)
+        self.latch_omega = float(latch_velocity) / p.r
+        self.visc = float(viscous)
+        self.coul = float(coulomb)
+        self.inv_ws = 1.0 / float(coulomb_smoothing)
+        self.gasA = float(gas_force_peak) * p.r     # N → N·m at the rotor
+        self.inv_tau = 1.0 / float(gas_decay)
+        self.th = np.zeros(n)
+        self.om = np.zeros(n)
+        self.I = np.zeros(n)
+        self.latched = np.zeros(n, dtype=np.int8)
+        self.stuck = np.zeros(n, dtype=bool)
+        self.free = np.ones(n)
+        self.any_latched = False
+        self.gas_t0 = np.full(n, -np.inf)   # blow-down start time per valve (-inf: none)
+        self.gas_armed = np.zeros(n, dtype=bool)
+        self.gas_any = False
+        self.e_ohmic = np.zeros(n)
+        self.e_bus = np.zeros(n)
+        self.e_clamp = np.zeros(n)
+        self._cache = None
+        self.impacts = []      # raw events (t, valve index, side, ω at contact) since last drain
+        self.releases = []     # (t, valve index, side) since last drain
+
+    # -- state -------------------------------------------------------------
+    def set_state(self, theta_m, omega_m=0.0, current=0.0, latched=None):
+        """Place every valve; by default a valve at/beyond a contact with ω = 0 latches there."""
+        th = np.broadcast_to(np.asarray(theta_m, dtype=float), (self.n,)).copy()
+        om = np.broadcast_to(np.asarray(omega_m, dtype=float), (self.n,)).copy()
+        cur = np.broadcast_to(np.asarray(current, dtype=float), (self.n,)).copy()
+        th = np.clip(th, self.th_seat, self.th_stop)
+        if latched is None:
+            lat = np.where((th <= self.th_seat) & (om <= 0), SEAT,
+                           np.where((th >= self.th_stop) & (om >= 0), STOP, FREE)).astype(np.int8)
+        else:
+            lat = np.broadcast_to(np.asarray(latched, dtype=np.int8), (self.n,)).copy()
+        th = np.where(lat == SEAT, self.th_seat, np.where(lat == STOP, self.th_stop, th))
+        om = np.where(lat != FREE, 0.0, om)
+        self.th, self.om, self.I = th, om, cur
+        self.latched = lat
+        self._update_free()
+
+    def _update_free(self):
+        self._cache = None
+        self.free = ((self.latched == FREE) & ~self.stuck).astype(float)
+        self.any_latched = bool((self.latched != FREE).any())
+
+    def set_stuck(self, mask):
+        """Stuck valves do not move (ω = 0); when freed they latch if at a contact."""
+        mask = np.asarray(mask, dtype=bool)
+        newly = mask & ~self.stuck
+        freed = ~mask & self.stuck
+        self.stuck = mask.copy()
+        if newly.any():
+            self.om = np.where(newly, 0.0, self.om)
+        if freed.any():
+            self.latched = np.where(freed & (self.th <= self.th_seat), SEAT,
+                                    np.where(freed & (self.th >= self.th_stop), STOP, self.latched)).astype(np.int8)
+        self._update_free()
+
+    # -- dynamics ------------------------------------------------------------
+    def _f(self, th, om, I, V, t, sig, cond, gas_t0):
+        """Raw angular acceleration (not masked by contacts) and dI/dt."""
+        x = self.pp * th
+        if self.fast:
+            s = np.sin(x)
+            k = self.kt * s
+            tq = self.kc2 * s * np.cos(x) + k * I
+        else:
+            k = self.Kt * self.es(x)
+            tq = self.Kc * self.cs(x) + k * I
+        if self.visc:
+            tq = tq - self.visc * om
+        if self.coul:
+            tq = tq - self.coul * np.tanh(om * self.inv_ws)
+        if gas_t0 is not None:
+            tq = tq - self.gasA * np.exp((gas_t0 - t) * self.inv_tau)
+        di = (V - self.R * I - k * om) * self.invL
+        if sig is not None:
+            # blocked only once the current *is* zero (a state set by projection or by a
+            # located zero-crossing event); a stage value past zero is the smooth
+            # continuation, and the crossing is then located by the event integrator
+            di = np.where((I == 0.0) & (sig * di < 0.0), 0.0, di)
+        if cond is not None:
+            di = di * cond
+        return tq * self.invJ, di
+
+    def _rk4(self, th, om, I, t, h, free, V, sig, cond, gas_t0, a1=None, d1=None):
+        """One RK4 step of length h; returns (θ, ω, I, ∫I dt, ∫I² dt)."""
+        f = self._f
+        hh = 0.5 * h
+        if a1 is None:
+            a1, d1 = f(th, om, I, V, t, sig, cond, gas_t0)
+            a1 = a1 * free
+        om2 = om + hh * a1
+        I2 = I + hh * d1
+        a2, d2 = f(th + hh * om, om2, I2, V, t + hh, sig, cond, gas_t0)
+        a2 = a2 * free
+        om3 = om + hh * a2
+        I3 = I + hh * d2
+        a3, d3 = f(th + hh * om2, om3, I3, V, t + hh, sig, cond, gas_t0)
+        a3 = a3 * free
+        om4 = om + h * a3
+        I4 = I + h * d3
+        a4, d4 = f(th + h * om3, om4, I4, V, t + h, sig, cond, gas_t0)
+        a4 = a4 * free
+        h6 = h / 6.0
+        thn = th + h6 * (om + 2.0 * (om2 + om3) + om4)
+        omn = om + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        In = I + h6 * (d1 + 2.0 * (d2 + d3) + d4)
+        q = h6 * (I + 2.0 * (I2 + I3) + I4)
+        w = h6 * (I * I + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
+        return thn, omn, In, q, w
+
+    def substep(self, t, h, V, cbus, cclamp=None, sig=None, cond=None):
+        """Advance every valve by h from time t with the drive's V (and power coefficients).
+
+        sig: one-sign constraint per valve or None; cond: 0/1 conduction mask
+        (0 = open coil) or None.  Valves with an event inside the sub-step
+        (contact, release from a contact, a one-sign current reaching zero) are
+        re-integrated by the scalar event integrator :meth:`_resolve`, which
+        locates each event in time, so no event is quantised to the sub-step.
+        """
+        gas_t0 = self.gas_t0 if self.gas_any else None
+        th, om, I = self.th, self.om, self.I
+        c = self._cache
+        if c is not None and c[1] is V and abs(c[0] - t) < 1e-6 * h:
+            a1, d1 = c[2], c[3]
+        else:
+            a1, d1 = self._f(th, om, I, V, t, sig, cond, gas_t0)
+        self._cache = None
+        free = self.free
+        thn, omn, In, q, w = self._rk4(th, om, I, t, h, free, V, sig, cond, gas_t0, a1 * free, d1)
+        ev = (thn < self.th_seat) | (thn > self.th_stop)
+        if sig is not None:
+            ev |= sig * In < 0.0
+            In = np.where(sig * In < 0.0, 0.0, In)
+        if self.any_latched:
+            lat = self.latched
+            pinned = (lat != FREE) & ~self.stuck
+            ev |= pinned & (a1 * lat < 0.0)
+            a_e, d_e = self._f(thn, omn, In, V, t + h, sig, cond, gas_t0)
+            ev |= pinned & (a_e * lat < 0.0)
+            self._cache = (t + h, V, a_e, d_e)
+        if ev.any():
+            self._cache = None
+            for i in np.flatnonzero(ev).tolist():
+                self._resolve(i, t, h, thn, omn, In, q, w, V, sig, cond)
+        self.th, self.om, self.I = thn, omn, In
+        self.e_ohmic += self.R * w
+        self.e_bus += cbus * q
+        if cclamp is not None:
+            self.e_clamp += cclamp * q
+
+    # -- the scalar event integrator (rare: a few events per valve per stroke) ----------
+    def _f1(self, th, om, I, V, t, sg, cd, g0):
+        """Scalar twin of :meth:`_f` (pure Python floats, for event location)."""
+        x = self.pp * th
+        if self.fast:
+            s = math.sin(x)
+            k = self.kt * s
+            tq = self.kc2 * s * math.cos(x) + k * I
+        else:
+            k = self.Kt * float(self.es(x))
+            tq = self.Kc * float(self.cs(x)) + k * I
+        if self.visc:
+            tq -= self.visc * om
+        if self.coul:
+            tq -= self.coul * math.tanh(om * self.inv_ws)
+        if g0 != -math.inf:
+            tq -= self.gasA * math.exp((g0 - t) * self.inv_tau)
+        di = (V - self.R * I - k * om) * self.invL
+        if (sg and I == 0.0 and sg * di < 0.0) or not cd:
+            di = 0.0
+        return tq * self.invJ, di
+
+    def _rk4_1(self, th, om, I, t, h, fr, V, sg, cd, g0):
+        """Scalar RK4 step: (θ, ω, I unprojected, ∫I dt, ∫I² dt)."""
+        f = self._f1
+        hh = 0.5 * h
+        a1, d1 = f(th, om, I, V, t, sg, cd, g0)
+        a1 *= fr
+        om2, I2 = om + hh * a1, I + hh * d1
+        a2, d2 = f(th + hh * om, om2, I2, V, t + hh, sg, cd, g0)
+        a2 *= fr
+        om3, I3 = om + hh * a2, I + hh * d2
+        a3, d3 = f(th + hh * om2, om3, I3, V, t + hh, sg, cd, g0)
+        a3 *= fr
+        om4, I4 = om + h * a3, I + h * d3
+        a4, d4 = f(th + h * om3, om4, I4, V, t + h, sg, cd, g0)
+        a4 *= fr
+        h6 = h / 6.0
+        thn = th + h6 * (om + 2.0 * (om2 + om3) + om4)
+        omn = om + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        In = I + h6 * (d1 + 2.0 * (d2 + d3) + d4)
+        q = h6 * (I + 2.0 * (I2 + I3) + I4)
+        w = h6 * (I * I + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
+        return thn, omn, In, q, w
+
+    @staticmethod
+    def _bracket(g, ga, b, gb):
+        """Illinois regula falsi for g(τ) = 0 on [0, b] with g(0) = ga ≥ 0 > gb = g(b).
+
+        Returns (τ, the step result at τ) with the root approached from the
+        inside (g ≥ 0) so the event state is consistent with τ."""
+        a = 0.0
+        res_a = None
+        side = 0
+        tol = 1e-13 * max(b, 1e-12)
+        for _ in range(60):
+            if ga <= 0.0:
+                return a, res_a
+            m = b - gb * (b - a) / (gb - ga) if gb != ga else 0.5 * (a + b)
+            if not a < m < b:
+                m = 0.5 * (a + b)
+            gm, res = g(m)
+            if gm >= 0.0:
+                a, ga, res_a = m, gm, res
+                if side == 1:
+                    gb *= 0.5
+                side = 1
+            else:
+                b, gb = m, gm
+                if side == -1:
+                    ga *= 0.5
+                side = -1
+            if b - a < tol or abs(gm) < 1e-15:
+                break
+        if res_a is None:
+            res_a = g(a)[1]
+        return a, res_a
+
+    def _resolve(self, i, t, h, thn, omn, In, q, w, V, sig, cond):
+        """Re-integrate valve i over [t, t+h], stopping at each event in time order."""
+        Vi = float(V[i]) if np.ndim(V) else float(V)
+        sg = 0.0 if sig is None else float(sig[i])
+        cd = 1.0 if cond is None else float(cond[i])
+        g0 = float(self.gas_t0[i]) if self.gas_any else -math.inf
+        th, om, I = float(self.th[i]), float(self.om[i]), float(self.I[i])
+        mode = int(self.latched[i])
+        stuck = bool(self.stuck[i])
+        seat, stop = self.th_seat, self.th_stop
+        tc, rem = t, h
+        qt = wt = 0.0
+        for _ in range(MAX_EVENTS_PER_SUBSTEP):
+            fr = 1.0 if (mode == FREE and not stuck) else 0.0
+            step = self._rk4_1(th, om, I, tc, rem, fr, Vi, sg, cd, g0)
+            th1, om1, I1 = step[0], step[1], step[2]
+            cands = []
+            if fr and (th1 < seat or th1 > stop):
+                c_th = seat if th1 < seat else stop
+                sgn = 1.0 if th1 < seat else -1.0
+
+                def g_contact(tau, c_th=c_th, sgn=sgn):
+                    r = self._rk4_1(th, om, I, tc, tau, fr, Vi, sg, cd, g0)
+                    return sgn * (r[0] - c_th), r
+                cands.append(('contact', g_contact, sgn * (th - c_th), sgn * (th1 - c_th)))
+            if sg and sg * I > 0.0 and sg * I1 < 0.0:
+                def g_izero(tau):
+                    r = self._rk4_1(th, om, I, tc, tau, fr, Vi, sg, cd, g0)
+                    return sg * r[2], r
+                cands.append(('izero', g_izero, sg * I, sg * I1))
+            if mode != FREE and not stuck:
+                def g_release(tau):
+                    r = self._rk4_1(th, om, I, tc, tau, 0.0, Vi, sg, cd, g0)
+                    Ir = r[2] if not sg or sg * r[2] >= 0.0 else 0.0
+                    return mode * self._f1(th, om, Ir, Vi, tc + tau, sg, cd, g0)[0], r
+                g_start = mode * self._f1(th, om, I, Vi, tc, sg, cd, g0)[0]
+                I1p = I1 if not sg or sg * I1 >= 0.0 else 0.0
+                g_end = mode * self._f1(th, om, I1p, Vi, tc + rem, sg, cd, g0)[0]
+                if g_start < 0.0 or g_end < 0.0:
+                    cands.append(('release', g_release, g_start, g_end))
+            if not cands:
+                if sg and sg * I1 < 0.0:
+                    I1 = 0.0
+                th, om, I = th1, om1, I1
+                qt += step[3]
+                wt += step[4]
+                break
+            best = None
+            for kind, g, ga, gb in cands:
+                tau, r = (0.0, None) if ga <= 0.0 else self._bracket(g, ga, rem, gb)
+                if best is None or tau < best[1]:
+                    best = (kind, tau, r)
+            kind, tau, r = best
+            if r is not None:
+                th, om, I = r[0], r[1], r[2]
+                qt += r[3]
+                wt += r[4]
+            tc += tau
+            rem -= tau
+            if kind == 'contact':
+                side = SEAT if th1 < seat else STOP
+                th = seat if side == SEAT else stop
+                self.impacts.append((tc, i, side, om))
+                reb = -self.e * om
+                if abs(reb) < self.latch_omega or reb * side > 0.0:
+                    mode, om = side, 0.0
+                else:
+                    om = reb
+            elif kind == 'izero':
+                I = 0.0
+            else:   # release
+                self.releases.append((tc, i, mode))
+                if self.gasA and mode == SEAT and self.gas_armed[i]:
+                    g0 = tc
+                    self.gas_t0[i] = tc
+                    self.gas_armed[i] = False
+                    self.gas_any = True
+                mode = FREE
+            if rem <= 0.0:
+                break
+        if sg and sg * I < 0.0:
+            I = 0.0
+        thn[i], omn[i], In[i], q[i], w[i] = th, om, I, qt, wt
+        if mode != int(self.latched[i]):
+            self.latched[i] = mode
+            self.free[i] = 1.0 if (mode == FREE and not stuck) else 0.0
+            self.any_latched = bool((self.latched != FREE).any())
+
+    # -- diagnostics -----------------------------------------------------------
+    def mechanical_energy(self):
+        """Kinetic + cogging potential per valve, J (ctamd_model's definition)."""
+        from ctamd_model import mechanical_energy
+        return mechanical_energy(self.p, self.th, self.om)
+
+    def magnetic_energy(self):
+        return 0.5 * self.p.L * self.I ** 2
+
+
+def natural_period(p: ActuatorParams) -> float:
+    """Small-swing period about the mid-stroke detent, s."""
+    from ctamd_model import cogging_stiffness
+    return 2 * math.pi * math.sqrt(p.J_eq / float(cogging_stiffness(p, 0.0)))
