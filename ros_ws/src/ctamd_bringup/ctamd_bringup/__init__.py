@@ -1,0 +1,1 @@
+"""CTAMD suite bringup: node list, supervisor, profiles, recorder, bag analysis."""
