@@ -63,6 +63,7 @@ class DriverConfig:
     precharge: bool = True
     precharge_voltage_fraction: float = 0.8     # of the bus
     latch_confirm_steps: int = 2
+    landing_allowance_s: float = 1.0e-3         # time budgeted for bounce + latch after a plan's end (dwell check)
     start_enabled: bool = True
     replan_deadband_rpm: float = 50.0
     replan_deadband_frac: float = 0.02
@@ -166,11 +167,36 @@ class DriverCore:
     # -- inputs ----------------------------------------------------------------
     def add_plan(self, plan: Plan) -> Plan:
         try:
-            return self.store.add(plan)
+            plan = self.store.add(plan)
         except PlanError as e:
             self.counters['rejected_plans'] += 1
             self.log.append(f'plan rejected ({plan.valve_kind}/{plan.direction} @ {plan.engine_speed_rpm} rpm): {e}')
             raise
+        self._check_dwell(plan.valve_kind, plan.engine_speed_rpm)
+        return plan
+
+    def dwell_deg(self, kind: str, rpm: float) -> float:
+        """Crank deg the valve rests at full lift between the covering plans at rpm (< 0: closings start late).
+
+        = open→close spacing − (opening: half-lift → landed, incl. landing_allowance_s)
+          − (closing: precharge + leaving the stop → half-lift).
+        """
+        po, pc = self.store.covering(kind, 'open', rpm), self.store.for_close(kind, rpm)[0]
+        if po is None or pc is None:
+            return float('nan')
+        spacing = float(np.min(self.scheduler.open_to_close[np.array(self.kinds) == kind]))
+        need_s = (po.duration - po.lead_open + self.cfg.landing_allowance_s
+                  + pc.lead_close + self._precharge_steps(pc) * self.dt)
+        return spacing - need_s * 6.0 * rpm
+
+    def _check_dwell(self, kind, rpm):
+        if kind not in self.kinds:
+            return
+        d = self.dwell_deg(kind, rpm)
+        if math.isfinite(d) and d < 0:
+            self.log.append(f'{kind} plans at {rpm:g} rpm do not fit the valve timing: closings will start up to '
+                            f'{-d:.1f} crank deg late (widen the open-close spacing or shorten '
+                            f'limits.max_total_crank_deg)')
 
     def set_speed_command(self, rpm) -> bool:
         ok = (not isinstance(rpm, bool) and isinstance(rpm, (int, float)) and math.isfinite(rpm)

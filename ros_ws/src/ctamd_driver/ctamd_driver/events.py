@@ -16,7 +16,7 @@ contact) the recorder measures, from the driver's measurements only:
   for the single-switch drive only the parts with V·I > 0 (the clamp's energy is
   not returned to the bus), otherwise the signed integral (regeneration
   returns energy);
-- ``max_tracking_error``: max |reference lift − measured lift|.
+- ``max_tracking_error``: max |reference lift − measured lift| (and the rms).
 """
 from __future__ import annotations
 
@@ -52,6 +52,7 @@ class EventMetrics:
     completed: bool                # latched at the target contact
     safe_close: bool = False       # a supervisor-initiated closing
     note: str = ''
+    rms_tracking_error: float = float('nan')   # m, over the transition's samples
 
     @property
     def t_5_95_ok(self) -> bool:
@@ -88,6 +89,8 @@ class EventRecorder:
         self.ohmic = np.zeros(n)
         self.supply = np.zeros(n)
         self.max_err = np.zeros(n)
+        self.sq_err = np.zeros(n)
+        self.n_err = np.zeros(n, dtype=int)
         self.t_lo = np.full(n, np.nan)     # first crossing of the first level
         self.t_hi = np.full(n, np.nan)     # first crossing of the second level
         self.landing = np.full(n, np.nan)
@@ -99,7 +102,8 @@ class EventRecorder:
     def start(self, i: int, t: float, lift: float, current: float, opening: bool, **info):
         self.active[i] = True
         self.opening[i] = opening
-        self.ohmic[i] = self.supply[i] = self.max_err[i] = 0.0
+        self.ohmic[i] = self.supply[i] = self.max_err[i] = self.sq_err[i] = 0.0
+        self.n_err[i] = 0
         self.t_lo[i] = self.t_hi[i] = self.landing[i] = np.nan
         self.prev_lift[i], self.prev_t[i], self.prev_i[i] = lift, t, current
         self.info[i] = dict(info, t_start=t)
@@ -125,7 +129,10 @@ class EventRecorder:
         if self.single_switch:
             pw = np.maximum(pw, 0.0)
         self.supply[idx] += h * pw
-        self.max_err[idx] = np.maximum(self.max_err[idx], np.abs(lift_ref[idx] - y1))
+        err = lift_ref[idx] - y1
+        self.max_err[idx] = np.maximum(self.max_err[idx], np.abs(err))
+        self.sq_err[idx] += err * err
+        self.n_err[idx] += 1
         op = self.opening[idx]
         fl = self.full_lift
         for k, i in enumerate(idx.tolist()):
@@ -178,6 +185,7 @@ class EventRecorder:
             planned_ohmic_loss=float(info.get('planned_ohmic_loss', np.nan)),
             supply_energy=float(self.supply[i]),
             max_tracking_error=float(self.max_err[i]),
-            completed=bool(completed), safe_close=bool(info.get('safe_close', False)), note=note)
+            completed=bool(completed), safe_close=bool(info.get('safe_close', False)), note=note,
+            rms_tracking_error=float(np.sqrt(self.sq_err[i] / self.n_err[i])) if self.n_err[i] else float('nan'))
         self.info[i] = None
         return m

@@ -14,8 +14,18 @@ Angles are given in the valve's *own cylinder* cycle (0 = that cylinder's
 firing TDC, 0..720) and shifted by the cylinder's phase from the firing order:
 with the default order 1-3-4-2 the cylinders fire at 0/180/360/540 crank deg
 (cylinder 1 at 0, 3 at 180, 4 at 360, 2 at 540), so absolute angle =
-cylinder angle + offset (mod 720).  Defaults are typical of a 4-stroke engine:
-exhaust open 130° / close 370°, intake open 350° / close 590°.
+cylinder angle + offset (mod 720).
+
+Defaults: exhaust open 120° / close 400°, intake open 330° / close 610° — a
+4-stroke's timing (exhaust opening before BDC, overlap round the gas-exchange
+TDC at 360°) with 280° between a valve's half-lift points.  Why not the
+textbook 130/370 and 350/590 (240°): the model allows a whole transition to
+take 240 crank deg (ctamd_model ValveLimits.max_total_crank_deg; 6.67 ms at
+6000 rpm), and the plans use nearly all of it, so from half-open to landed
+plus from leaving the stop to half-closed is ≈ 240° + the landing's bounce.
+With 240° between the half-lift points the closing could only start late
+(≈ 14° at 6000 rpm with the present plans); 280° leaves a dwell at full lift.
+DriverCore warns when a plan pair does not fit the timing.
 
 Scheduling
 ----------
@@ -81,10 +91,10 @@ def cylinder_offsets(firing_order) -> dict[int, float]:
 @dataclass(frozen=True)
 class TimingParams:
     firing_order: tuple = (1, 3, 4, 2)
-    exhaust_open_deg: float = 130.0     # cylinder-relative crank deg (see module doc)
-    exhaust_close_deg: float = 370.0
-    intake_open_deg: float = 350.0
-    intake_close_deg: float = 590.0
+    exhaust_open_deg: float = 120.0     # cylinder-relative crank deg (see module doc)
+    exhaust_close_deg: float = 400.0
+    intake_open_deg: float = 330.0
+    intake_close_deg: float = 610.0
     open_ref_fraction: float = 0.5      # lift fraction reached at open_deg
     close_ref_fraction: float = 0.5     # lift fraction passed (falling) at close_deg
     max_late_deg: float = 3.0           # an opening later than this is skipped

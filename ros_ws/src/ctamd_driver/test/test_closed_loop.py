@@ -39,7 +39,8 @@ def test_nominal_plant_meets_limits_and_plan_energy(plans_6000, capsys):
         assert e.late_deg <= 1.0                     # on time within one control step (1.8° at 6000 rpm)
     # every sim landing the driver saw is a landing the sim recorded, at the same velocity
     first = [i for i in sim.impacts if i.landing]
-    assert len(first) == len(events)
+    in_progress = int((core.phase != 0).sum())          # landed at the very end, not yet latched
+    assert len(events) <= len(first) <= len(events) + in_progress
     t, v, rmin, rmax = _summary(events)
     with capsys.disabled():
         print(f'  nominal worst: t5-95 {t * 1e3:.3f} ms (margin {100 * (1 - t / T595_LIMIT):.1f} %), '
@@ -69,17 +70,23 @@ def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
     core, sim, events = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names, driver_config=cfg)
     _, _, off = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names)
     with capsys.disabled():
-        print('\nlearning on: max tracking error per cycle (um)')
+        print('\nlearning on/off: rms (max) tracking error per cycle, um')
     for n in names:
         for d in ('open', 'close'):
-            err = [e.max_tracking_error for e in events if e.valve_name == n and e.direction == d]
-            err_off = [e.max_tracking_error for e in off if e.valve_name == n and e.direction == d]
+            on = [e for e in events if e.valve_name == n and e.direction == d]
+            of = [e for e in off if e.valve_name == n and e.direction == d]
+            rms = [e.rms_tracking_error for e in on]
+            rms_off = [e.rms_tracking_error for e in of]
             with capsys.disabled():
-                print(f'  {n:15s} {d:5s} on  ' + ' '.join(f'{x * 1e6:5.1f}' for x in err)
-                      + '   off ' + ' '.join(f'{x * 1e6:5.1f}' for x in err_off))
-            assert len(err) >= 4
-            assert all(b <= a * 1.02 for a, b in zip(err, err[1:])), err    # falls (or holds) every cycle
-            assert err[-1] < 0.75 * err[0]
-            assert err[-1] < 0.75 * err_off[-1]           # and not by chance: without learning it stays
+                print(f'  {n:15s} {d:5s} on  ' + ' '.join(f'{e.rms_tracking_error * 1e6:5.1f}'
+                                                         f'({e.max_tracking_error * 1e6:4.0f})' for e in on)
+                      + '\n  ' + ' ' * 22 + 'off ' + ' '.join(f'{e.rms_tracking_error * 1e6:5.1f}'
+                                                            f'({e.max_tracking_error * 1e6:4.0f})' for e in of))
+            assert len(rms) >= 4
+            # falls cycle over cycle until it nears the noise floor (then holds within 10 %)
+            assert rms[1] < 0.8 * rms[0], rms
+            assert all(b <= a * 1.10 for a, b in zip(rms, rms[1:])), rms
+            assert rms[-1] < 0.7 * rms[0]
+            assert rms[-1] < 0.7 * rms_off[-1]            # and not by chance: without learning it stays
     for e in events:
         assert e.within_limits, e

@@ -19,12 +19,12 @@ def test_valve_names_and_default_angles():
     with pytest.raises(TimingError):
         parse_valve_name('valve7')
     tm = {t.name: t for t in build_valve_timing(NAMES)}
-    assert tm['cyl1_exhaust_a'].open_deg == 130.0 and tm['cyl1_exhaust_a'].close_deg == 370.0
-    assert tm['cyl1_intake_a'].open_deg == 350.0 and tm['cyl1_intake_a'].close_deg == 590.0
+    assert tm["cyl1_exhaust_a"].open_deg == 120.0 and tm["cyl1_exhaust_a"].close_deg == 400.0
+    assert tm['cyl1_intake_a'].open_deg == 330.0 and tm['cyl1_intake_a'].close_deg == 610.0
     # cylinder 3 fires 180° after cylinder 1, cylinder 2 at 540°
-    assert tm['cyl3_intake_b'].open_deg == pytest.approx(530.0)
-    assert tm['cyl2_intake_a'].open_deg == pytest.approx((350 + 540) % 720)
-    assert tm['cyl2_intake_a'].close_deg == pytest.approx((590 + 540) % 720)
+    assert tm['cyl3_intake_b'].open_deg == pytest.approx(510.0)
+    assert tm['cyl2_intake_a'].open_deg == pytest.approx((330 + 540) % 720)
+    assert tm['cyl2_intake_a'].close_deg == pytest.approx((610 + 540) % 720)
     over = TimingParams(overrides={'cyl1_intake_a': {'open_deg': 340.0}})
     assert {t.name: t for t in build_valve_timing(NAMES, over)}['cyl1_intake_a'].open_deg == 340.0
 

@@ -1,0 +1,477 @@
+"""The driver node: wires DriverCore to topics, services and parameters (thin).
+
+    ros2 run ctamd_driver driver_node --ros-args --params-file engine.yaml
+
+Subscribes  engine/command (EngineCommand), engine/state (EngineState),
+            actuator/state (ActuatorState)
+Publishes   actuator/command (ActuatorCommand — the lock-step answer, sent from
+            inside the state callback, never waiting on the planner),
+            controller_state (ControllerState, every `controller_state_decimation`
+            steps), valve_events (ValveEvent, one per transition),
+            /diagnostics (loop rate, lock-step gaps, fault status, counters)
+Services    reset_faults (std_srvs/Trigger), enable (std_srvs/SetBool)
+Client      plan_trajectory (PlanTrajectory), asynchronous: call_async + done
+            callback from a wall-clock timer; re-requested on engine-speed
+            changes beyond the deadband; retried with backoff when the planner
+            errs or is away, and resumed when it comes back.
+
+Wall-clock (steady) timers run the planner requests, the stale-state watchdog
+and the diagnostics, so they keep running when simulated time stops.
+Parameters are declared with descriptors (see ``_declare``); the model comes
+from ``model_file`` (a ctamd_model YAML or a ROS params file with a ``/**``
+``model`` section; '' = ctamd_model defaults).
+"""
+from __future__ import annotations
+
+import array
+import dataclasses
+import math
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import SetBool, Trigger
+
+from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
+                                  ValveEvent)
+from ctamd_interfaces.srv import PlanTrajectory
+from ctamd_model import SuiteParams
+
+from .controller import ControllerGains
+from .driver_core import DriverConfig, DriverCore, EngineInput
+from .plans import Plan, PlanError
+from .supervisor import SupervisorParams
+from .timing import TimingParams
+
+LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                          durability=DurabilityPolicy.VOLATILE)
+EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
+                        durability=DurabilityPolicy.VOLATILE)
+
+_D, _I, _B, _S, _DA, _IA, _SA = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
+                                 ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_STRING,
+                                 ParameterType.PARAMETER_DOUBLE_ARRAY, ParameterType.PARAMETER_INTEGER_ARRAY,
+                                 ParameterType.PARAMETER_STRING_ARRAY)
+
+# (name, default, type, description) — one table, so the YAML keys are documented in one place.
+_DEF_T, _DEF_G, _DEF_S, _DEF_C = TimingParams(), ControllerGains(), SupervisorParams(), DriverConfig()
+PARAMS = [
+    ('model_file', '', _S, "ctamd_model YAML or ROS params file with a '/**' model section ('' = defaults)"),
+    ('control_rate_hz', 20000.0, _D, 'control (lock-step) rate, Hz'),
+    ('plan_method', '', _S, "planner method to request ('' = planner default | nelder_mead | reference | baseline)"),
+    ('valve_names', [''], _SA, "valves in ActuatorState order ([''] = take them from the first actuator state)"),
+    ('exhaust_gas_force_peak', 0.0, _D, 'known exhaust gas force told to the planner for exhaust opening, N'),
+    ('exhaust_gas_force_decay', 0.0, _D, 'its decay time constant, s (0 = planner default)'),
+    ('timing.firing_order', list(_DEF_T.firing_order), _IA, 'firing order (cylinder numbers)'),
+    ('timing.exhaust_open_deg', _DEF_T.exhaust_open_deg, _D, "exhaust: crank deg of its cylinder's cycle at which "
+     'the lift rises through open_ref_fraction'),
+    ('timing.exhaust_close_deg', _DEF_T.exhaust_close_deg, _D, 'exhaust: lift falls through close_ref_fraction'),
+    ('timing.intake_open_deg', _DEF_T.intake_open_deg, _D, 'intake open angle (same meaning)'),
+    ('timing.intake_close_deg', _DEF_T.intake_close_deg, _D, 'intake close angle (same meaning)'),
+    ('timing.open_ref_fraction', _DEF_T.open_ref_fraction, _D, 'lift fraction reached at the open angle'),
+    ('timing.close_ref_fraction', _DEF_T.close_ref_fraction, _D, 'lift fraction passed at the close angle'),
+    ('timing.max_late_deg', _DEF_T.max_late_deg, _D, 'an opening later than this (crank deg) is skipped'),
+    ('timing.start_guard_deg', _DEF_T.start_guard_deg, _D, 'first opening after start lies this far ahead'),
+    ('gains.position_bandwidth_hz', _DEF_G.position_bandwidth_hz, _D, 'position/velocity PD natural frequency'),
+    ('gains.position_damping', _DEF_G.position_damping, _D, 'PD damping ratio'),
+    ('gains.disturbance_gain', _DEF_G.disturbance_gain, _D, 'cancellation of the observed disturbance (0..1)'),
+    ('gains.fb_epsilon', _DEF_G.fb_epsilon, _D, 'regularisation of 1/f_e near mid-stroke (fraction of Kt)'),
+    ('gains.fb_current_max', _DEF_G.fb_current_max, _D, 'feedback current cap, A'),
+    ('gains.current_bandwidth_hz', _DEF_G.current_bandwidth_hz, _D, 'current PI crossover, Hz'),
+    ('gains.current_margin', _DEF_G.current_margin, _D, 'current reference limit, fraction of the drive limit'),
+    ('gains.current_guard', _DEF_G.current_guard, _D, 'one-step current guard, fraction of the drive limit'),
+    ('gains.voltage_margin', _DEF_G.voltage_margin, _D, 'voltage limit, fraction of the bus'),
+    ('observer.bandwidth_hz', _DEF_C.observer_bandwidth_hz, _D, 'observer bandwidth, Hz'),
+    ('observer.disturbance', _DEF_C.observer_disturbance, _B, 'estimate a lumped disturbance torque'),
+    ('learning.enabled', _DEF_C.learning, _B, 'cycle-to-cycle iterative learning of the feedforward'),
+    ('learning.gain', _DEF_C.learning_gain, _D, 'ILC gain (0..1)'),
+    ('learning.lead_steps', _DEF_C.learning_lead_steps, _I, 'ILC phase lead, steps'),
+    ('learning.smooth_steps', _DEF_C.learning_smooth_steps, _I, 'ILC zero-phase smoothing width, steps'),
+    ('learning.max_current', _DEF_C.learning_max_current, _D, 'ILC correction limit, A'),
+    ('supervisor.overcurrent_a', _DEF_S.overcurrent_a, _D, "over-current fault level, A (0 = the drive's limit)"),
+    ('supervisor.tracking_tol_m', _DEF_S.tracking_tol_m, _D, 'tracking error tolerance, m of lift'),
+    ('supervisor.tracking_debounce_steps', _DEF_S.tracking_debounce_steps, _I, 'consecutive steps beyond it'),
+    ('supervisor.hard_landing_velocity', _DEF_S.hard_landing_velocity, _D, 'hard landing fault level, m/s'),
+    ('supervisor.landing_timeout_s', _DEF_S.landing_timeout_s, _D, 'missed landing after plan end + this, s'),
+    ('supervisor.sensor_nan_steps', _DEF_S.sensor_nan_steps, _I, 'NaN samples in a row before a sensor fault'),
+    ('supervisor.stale_timeout_s', _DEF_S.stale_timeout_s, _D, 'no actuator state for this long (wall s): fault'),
+    ('precharge', _DEF_C.precharge, _B, "ramp the coil to the plan's starting current before it starts"),
+    ('precharge_voltage_fraction', _DEF_C.precharge_voltage_fraction, _D, 'pre-charge voltage, fraction of bus'),
+    ('latch_confirm_steps', _DEF_C.latch_confirm_steps, _I, 'contact flag steps that end a transition'),
+    ('start_enabled', _DEF_C.start_enabled, _B, 'run valve events from the start'),
+    ('plans.deadband_rpm', _DEF_C.replan_deadband_rpm, _D, 're-plan when the speed command moves more than this'),
+    ('plans.deadband_frac', _DEF_C.replan_deadband_frac, _D, '... or this fraction of it'),
+    ('plans.request_timeout', _DEF_C.plan_request_timeout, _D, 'a plan request without answer fails after, wall s'),
+    ('plans.retry_min', _DEF_C.plan_retry_min, _D, 'first retry after a failed request, s'),
+    ('plans.retry_max', _DEF_C.plan_retry_max, _D, 'longest retry backoff, s'),
+    ('plans.prefetch_rpm', list(_DEF_C.prefetch_rpm), _DA, 'speeds to request at start (a covering plan early)'),
+    ('plans.require_digest_match', _DEF_C.require_digest_match, _B, 'reject plans made with another model'),
+    ('max_speed_rpm', _DEF_C.max_speed_rpm, _D, 'engine-speed commands above are rejected'),
+    ('controller_state_decimation', 20, _I, 'publish controller_state every N steps (0 = never)'),
+    ('diagnostics_period', 1.0, _D, '/diagnostics period, wall s'),
+    ('stale_check_period', 0.05, _D, 'stale-state watchdog period, wall s'),
+    ('plan_request_period', 0.1, _D, 'planner request timer period, wall s'),
+]
+
+
+def _stamp(t: float) -> TimeMsg:
+    sec = int(math.floor(t))
+    return TimeMsg(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _arr(v) -> array.array:
+    return array.array('d', np.ascontiguousarray(v, dtype=float).tobytes())
+
+
+class DriverNode(Node):
+    def __init__(self, **kw):
+        super().__init__('driver', **kw)
+        if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+        for name, default, ptype, desc in PARAMS:
+            self.declare_parameter(name, default, ParameterDescriptor(name=name, type=ptype, description=desc,
+                                                                      read_only=True))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.suite = SuiteParams.from_yaml(g('model_file')) if g('model_file') else SuiteParams()
+        rate = float(g('control_rate_hz'))
+        timing = TimingParams(firing_order=tuple(g('timing.firing_order')),
+                              **{k: float(g(f'timing.{k}')) for k in (
+                                  'exhaust_open_deg', 'exhaust_close_deg', 'intake_open_deg', 'intake_close_deg',
+                                  'open_ref_fraction', 'close_ref_fraction', 'max_late_deg', 'start_guard_deg')})
+        gains = ControllerGains(**{k: float(g(f'gains.{k}')) for k in ControllerGains.__dataclass_fields__})
+        sup = SupervisorParams(**{k: (int(g(f'supervisor.{k}')) if k.endswith('_steps') else float(g(f'supervisor.{k}')))
+                                  for k in SupervisorParams.__dataclass_fields__})
+        self.cfg = DriverConfig(
+            dt=1.0 / rate, timing=timing, gains=gains, supervisor=sup,
+            observer_bandwidth_hz=float(g('observer.bandwidth_hz')), observer_disturbance=bool(g('observer.disturbance')),
+            learning=bool(g('learning.enabled')), learning_gain=float(g('learning.gain')),
+            learning_lead_steps=int(g('learning.lead_steps')), learning_smooth_steps=int(g('learning.smooth_steps')),
+            learning_max_current=float(g('learning.max_current')), precharge=bool(g('precharge')),
+            precharge_voltage_fraction=float(g('precharge_voltage_fraction')),
+            latch_confirm_steps=int(g('latch_confirm_steps')), start_enabled=bool(g('start_enabled')),
+            replan_deadband_rpm=float(g('plans.deadband_rpm')), replan_deadband_frac=float(g('plans.deadband_frac')),
+            plan_request_timeout=float(g('plans.request_timeout')), plan_retry_min=float(g('plans.retry_min')),
+            plan_retry_max=float(g('plans.retry_max')), prefetch_rpm=tuple(g('plans.prefetch_rpm')),
+            require_digest_match=bool(g('plans.require_digest_match')), max_speed_rpm=float(g('max_speed_rpm')))
+        self.rate = rate
+        self.plan_method = str(g('plan_method'))
+        self.gas_peak = float(g('exhaust_gas_force_peak'))
+        self.gas_decay = float(g('exhaust_gas_force_decay'))
+        self.decim = int(g('controller_state_decimation'))
+        names = [n for n in g('valve_names') if n]
+        self.core: DriverCore | None = None
+        if names:
+            self._make_core(names)
+        self.engine: EngineInput | None = None
+        self._pending_cmd = None
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.stats = dict(states=0, rejected_states=0, step_gaps=0, commands=0, events=0, events_out_of_limits=0,
+                          plan_requests=0, plans_accepted=0, plan_errors=0)
+        self.last_step = None
+        self._rate_t0, self._rate_n, self.loop_rate = time.monotonic(), 0, 0.0
+        self._cb_time_max = 0.0
+
+        self.pub_cmd = self.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
+        self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
+        self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
+        self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
+        self.create_subscription(EngineCommand, 'engine/command', self._on_command, 10)
+        self.create_service(Trigger, 'reset_faults', self._on_reset)
+        self.create_service(SetBool, 'enable', self._on_enable)
+        self.planner = self.create_client(PlanTrajectory, 'plan_trajectory')
+        self.create_timer(float(g('plan_request_period')), self._plan_tick, clock=self.steady)
+        self.create_timer(float(g('stale_check_period')), self._stale_tick, clock=self.steady)
+        self.create_timer(float(g('diagnostics_period')), self._diag_tick, clock=self.steady)
+        self._planner_was_ready = None
+        self.get_logger().info(f'driver up: {rate:g} Hz, model digest {self.suite.digest()}, '
+                               f'learning {"on" if self.cfg.learning else "off"}'
+                               + (f', {len(names)} valves' if names else ', valves from the first actuator state'))
+
+    def _make_core(self, names):
+        self.core = DriverCore(names, self.suite, self.cfg)
+        self.names = list(names)
+
+    def _drain_log(self):
+        core = self.core
+        if core is None:
+            return
+        for line in core.log:
+            self.get_logger().warning(line)
+        core.log.clear()
+        core.supervisor.log.clear()
+
+    # -- lock-step -----------------------------------------------------------------
+    def _on_state(self, msg: ActuatorState):
+        t_cb = time.perf_counter()
+        now = time.monotonic()
+        self.stats['states'] += 1
+        n = len(msg.valve_names)
+        if self.core is None:
+            if n == 0:
+                self.stats['rejected_states'] += 1
+                return
+            self._make_core(list(msg.valve_names))
+        core = self.core
+        arrays = (msg.theta_m, msg.current, msg.voltage, msg.seated, msg.at_stop)
+        if list(msg.valve_names) != self.names or any(len(a) != core.n for a in arrays):
+            self.stats['rejected_states'] += 1
+            self.get_logger().error(f'actuator state {msg.step} rejected: valve list/array sizes do not match '
+                                    f'the {core.n} valves; answering 0 V', throttle_duration_sec=2.0)
+            self._publish_cmd(msg, np.zeros(core.n))
+            return
+        if self.last_step is not None and msg.step != self.last_step + 1:
+            self.stats['step_gaps'] += 1
+        self.last_step = msg.step
+        nv = core.n
+
+        def opt(a, dtype, fill):
+            return np.asarray(a, dtype=dtype) if len(a) == nv else np.full(nv, fill, dtype=dtype)
+        m = SimpleNamespace(step=int(msg.step), time=_t(msg.header.stamp),
+                            theta_m=np.asarray(msg.theta_m, dtype=float), current=np.asarray(msg.current, dtype=float),
+                            voltage=np.asarray(msg.voltage, dtype=float),
+                            seated=np.asarray(msg.seated, dtype=bool), at_stop=np.asarray(msg.at_stop, dtype=bool),
+                            fault=opt(msg.fault, int, 0),
+                            last_impact_velocity=opt(msg.last_impact_velocity, float, np.nan),
+                            impact_count=opt(msg.impact_count, np.int64, 0))
+        eng = self.engine if self.engine is not None else EngineInput(0.0, 0.0, 0, None)
+        v = core.step(m, eng, now=now)
+        self._publish_cmd(msg, v)
+        # after the answer: events, controller state, logs
+        for e in core.pop_events():
+            self._publish_event(e)
+        if self.decim > 0 and msg.step % self.decim == 0:
+            self._publish_cs(msg)
+        if core.log:
+            self._drain_log()
+        self._rate_n += 1
+        self._cb_time_max = max(self._cb_time_max, time.perf_counter() - t_cb)
+
+    def _publish_cmd(self, state_msg, v):
+        cmd = ActuatorCommand()
+        cmd.header.stamp = state_msg.header.stamp
+        cmd.header.frame_id = state_msg.header.frame_id
+        cmd.step = state_msg.step
+        cmd.valve_names = self.names
+        cmd.voltage = _arr(v)
+        self.pub_cmd.publish(cmd)
+        self.stats['commands'] += 1
+
+    def _publish_event(self, e):
+        ev = ValveEvent()
+        ev.header.stamp = _stamp(e.t_end)
+        ev.start = _stamp(e.t_start)
+        ev.valve_name, ev.valve_kind, ev.direction = e.valve_name, e.valve_kind, e.direction
+        ev.method = e.method
+        ev.engine_cycle = int(e.engine_cycle)
+        ev.engine_speed_rpm = float(e.engine_speed_rpm)
+        ev.crank_angle_start_deg = float(e.crank_angle_start_deg)
+        ev.t_5_95 = float(e.t_5_95)
+        ev.t_5_95_limit = float(e.t_5_95_limit)
+        ev.landing_velocity = float(e.landing_velocity)
+        ev.landing_velocity_limit = float(e.landing_velocity_limit)
+        ev.ohmic_loss = float(e.ohmic_loss)
+        ev.planned_ohmic_loss = float(e.planned_ohmic_loss)
+        ev.supply_energy = float(e.supply_energy)
+        ev.max_tracking_error = float(e.max_tracking_error)
+        ev.t_5_95_ok, ev.landing_ok, ev.within_limits = bool(e.t_5_95_ok), bool(e.landing_ok), bool(e.within_limits)
+        self.pub_ev.publish(ev)
+        self.stats['events'] += 1
+        if not e.within_limits:
+            self.stats['events_out_of_limits'] += 1
+            self.get_logger().warning(f'{e.valve_name} {e.direction}: outside the limits (5-95 {e.t_5_95 * 1e3:.3f} '
+                                      f'ms, landing {e.landing_velocity:.3f} m/s) {e.note}')
+
+    def _publish_cs(self, state_msg):
+        s = self.core.controller_state()
+        if not s:
+            return
+        cs = ControllerState()
+        cs.header.stamp = state_msg.header.stamp
+        cs.step = state_msg.step
+        cs.valve_names = self.names
+        for k in ('reference_lift', 'feedback_lift', 'error_lift', 'reference_velocity', 'feedback_velocity',
+                  'reference_current', 'feedback_current', 'output_voltage'):
+            setattr(cs, k, _arr(s[k]))
+        cs.mode = array.array('B', s['mode'].astype(np.uint8).tobytes())
+        self.pub_cs.publish(cs)
+
+    def _on_engine(self, msg: EngineState):
+        if not (math.isfinite(msg.crank_angle_deg) and math.isfinite(msg.speed_rpm)) or msg.speed_rpm < 0:
+            self.get_logger().warning(f'engine state {msg.step} with NaN/negative fields ignored',
+                                      throttle_duration_sec=2.0)
+            return
+        self.engine = EngineInput(float(msg.crank_angle_deg), float(msg.speed_rpm), int(msg.cycle), int(msg.step))
+
+    def _on_command(self, msg: EngineCommand):
+        if self.core is None:
+            self._pending_cmd = msg.speed_rpm     # applied once the valves are known
+            return
+        if not self.core.set_speed_command(msg.speed_rpm):
+            self._drain_log()
+
+    # -- services --------------------------------------------------------------------
+    def _on_reset(self, req, resp):
+        if self.core is None:
+            resp.success, resp.message = True, 'no valves yet'
+            return resp
+        ok, msg = self.core.reset_faults()
+        resp.success, resp.message = bool(ok), msg
+        self.get_logger().info(f'reset_faults: {msg}')
+        return resp
+
+    def _on_enable(self, req, resp):
+        if self.core is None:
+            self.cfg = dataclasses.replace(self.cfg, start_enabled=bool(req.data))
+            resp.success, resp.message = True, f'{"enabled" if req.data else "disabled"} (no valves yet)'
+            return resp
+        resp.message = self.core.set_enabled(bool(req.data))
+        resp.success = True
+        self.get_logger().info(f'enable {req.data}: {resp.message}')
+        return resp
+
+    # -- planner ---------------------------------------------------------------------
+    def _plan_tick(self):
+        core = self.core
+        if core is None:
+            return
+        pend = getattr(self, '_pending_cmd', None)
+        if pend is not None:
+            self._pending_cmd = None
+            core.set_speed_command(pend)
+        ready = self.planner.service_is_ready()
+        if ready != self._planner_was_ready:
+            self.get_logger().info('planner available' if ready else 'planner not available: keeping cached plans')
+            self._planner_was_ready = ready
+        for kind, direction, rpm in core.plan_requests(time.monotonic(), ready):
+            req = PlanTrajectory.Request()
+            req.engine_speed_rpm = float(rpm)
+            req.valve_kind, req.direction = kind, direction
+            req.method = self.plan_method
+            req.sample_rate_hz = float(self.rate)
+            if kind == 'exhaust' and direction == 'open' and self.gas_peak > 0:
+                req.gas_force_peak = self.gas_peak
+                req.gas_force_decay = self.gas_decay
+            fut = self.planner.call_async(req)
+            fut.add_done_callback(lambda f, k=kind, d=direction, r=rpm: self._on_plan(f, k, d, r))
+            self.stats['plan_requests'] += 1
+
+    def _on_plan(self, fut, kind, direction, rpm):
+        core = self.core
+        now = time.monotonic()
+        try:
+            resp = fut.result()
+        except Exception as e:  # noqa: BLE001 - a failed call must never take the node down
+            self.stats['plan_errors'] += 1
+            core.policy.answered(kind, direction, rpm, False, now)
+            self.get_logger().error(f'plan request {kind}/{direction} @ {rpm:g} rpm failed: {e}')
+            return
+        if resp is None or resp.code != PlanTrajectory.Response.SUCCESS:
+            self.stats['plan_errors'] += 1
+            core.policy.answered(kind, direction, rpm, False, now)
+            code = None if resp is None else resp.code
+            self.get_logger().error(f'planner answered {kind}/{direction} @ {rpm:g} rpm with code {code}: '
+                                    f'{"" if resp is None else resp.message}', throttle_duration_sec=5.0)
+            return
+        tr = resp.trajectory
+        try:
+            plan = Plan.from_arrays(tr.valve_kind or kind, tr.direction or direction, tr.engine_speed_rpm or rpm,
+                                    tr.time, tr.theta_m, tr.omega_m, tr.alpha_m, tr.lift, tr.current, tr.voltage,
+                                    method=tr.method, topology=tr.topology, params_digest=tr.params_digest,
+                                    ohmic_loss=float(tr.metrics.ohmic_loss) if math.isfinite(tr.metrics.ohmic_loss)
+                                    and tr.metrics.ohmic_loss > 0 else float('nan'))
+            if (plan.valve_kind, plan.direction) != (kind, direction):
+                raise PlanError(f'asked for {kind}/{direction}, got {plan.valve_kind}/{plan.direction}')
+            core.add_plan(plan)
+        except (PlanError, ValueError) as e:
+            self.stats['plan_errors'] += 1
+            core.policy.answered(kind, direction, rpm, False, now)
+            self.get_logger().error(f'plan {kind}/{direction} @ {rpm:g} rpm rejected: {e}')
+            self._drain_log()
+            return
+        core.policy.answered(kind, direction, rpm, True, now)
+        self.stats['plans_accepted'] += 1
+        self.get_logger().info(f'plan {kind}/{direction} @ {plan.engine_speed_rpm:g} rpm accepted: 5-95 '
+                               f'{plan.t_5_95 * 1e3:.3f} ms, loss {plan.ohmic_loss:.3f} J'
+                               f'{" (cached)" if resp.from_cache else ""}')
+
+    # -- watchdog, diagnostics -------------------------------------------------------
+    def _stale_tick(self):
+        core = self.core
+        if core is None:
+            return
+        if core.check_stale(time.monotonic()):
+            self._drain_log()
+            # best effort for a free-running plant: a zero command on the last step seen
+            cmd = ActuatorCommand()
+            cmd.step = int(self.last_step or 0)
+            cmd.valve_names = self.names
+            cmd.voltage = _arr(core.zero_command())
+            self.pub_cmd.publish(cmd)
+
+    def _diag_tick(self):
+        now = time.monotonic()
+        dt = now - self._rate_t0
+        self.loop_rate = self._rate_n / dt if dt > 0 else 0.0
+        self._rate_t0, self._rate_n = now, 0
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus()
+        st.name = f'{self.get_name()}: valve driver'
+        st.hardware_id = 'ctamd'
+        core = self.core
+        if core is None:
+            st.level, st.message = DiagnosticStatus.WARN, 'waiting for the first actuator state'
+        else:
+            summary = core.supervisor.summary()
+            faulted = bool(core.supervisor.faulted().any())
+            st.level = DiagnosticStatus.ERROR if faulted else DiagnosticStatus.OK
+            st.message = f'faults: {summary}' if faulted else 'OK'
+            if not faulted and core.counters['no_covering_plan_steps'] and not any(
+                    core.store.can_open(k, core._engine.speed_rpm if core._engine else 0.0) for k in set(core.kinds)):
+                st.level, st.message = DiagnosticStatus.WARN, 'no covering plan: valves held closed'
+            status = core.status()
+            vals = {'loop_rate_hz': f'{self.loop_rate:.1f}', 'max_callback_ms': f'{self._cb_time_max * 1e3:.3f}',
+                    'faults': summary, 'enabled': str(core.enabled),
+                    'planner_available': str(bool(self._planner_was_ready)),
+                    'plans': str(status['plans'])}
+            vals.update({k: str(v) for k, v in self.stats.items()})
+            vals.update({f'core.{k}': str(v) for k, v in core.counters.items()})
+            for name, info in status['per_valve'].items():
+                vals[f'valve.{name}'] = f"{','.join(info['faults'])} ({info['position']})"
+            st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        self._cb_time_max = 0.0
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DriverNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

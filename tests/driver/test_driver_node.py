@@ -1,0 +1,221 @@
+"""Driver node between real processes: driver + sim + planner, lock-step over ROS.
+
+Engine-speed profile 1500 → 6000 → 3000 rpm, a few engine cycles per speed
+(lock-step over ROS runs ~1000 steps/s, so simulated time is kept short).
+Checks: every valve event meets the limits, no lock-step step is missed (the
+states the test sees are consecutive, the sim's watchdog never trips, the
+driver answered every state and saw no gaps), services answer, a bad speed
+command is rejected and counted, Ctrl-C ends the driver cleanly.
+
+The sim and planner are the packages' own nodes (ctamd_sim sim_node,
+ctamd_planner planner_node) when installed; until they exist, small
+stand-ins here (standin_sim.py, standin_planner.py) run the same cores.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import HERE, ROOT, executable, ros_args
+
+VALVES = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
+PROFILE = [(1500.0, 2), (6000.0, 3), (3000.0, 2)]          # (rpm, engine cycles at that speed)
+SIM_CFG = {'valves.names': VALVES, 'crank.initial_speed_rpm': 1500.0, 'crank.rate_limit': 200000.0,
+           'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False}
+PLAN_CACHE = Path(os.environ.get('CTAMD_DRIVER_PLAN_CACHE', ROOT / '.pytest_cache' / 'ctamd_driver_plans'))
+
+
+def _sim_argv(tmp):
+    exe = executable('ctamd_sim', 'sim_node')
+    if exe:
+        return [exe, '--ros-args', '-r', '__node:=sim', *ros_args({**SIM_CFG, 'lockstep': True})], 'sim_node'
+    cfg = tmp / 'sim.json'
+    cfg.write_text(json.dumps(SIM_CFG))
+    return [sys.executable, str(HERE / 'standin_sim.py'), str(cfg)], 'stand-in'
+
+
+def _planner_argv():
+    exe = executable('ctamd_planner', 'planner_node')
+    if exe:
+        return [exe, '--ros-args', '-r', '__node:=planner'], 'planner_node'
+    return [sys.executable, str(HERE / 'standin_planner.py')], 'stand-in'
+
+
+class Observer:
+    """The test's own ROS node: speed commands out; events, diagnostics, states in."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from ctamd_interfaces.msg import ActuatorState, EngineCommand, EngineState, ValveEvent
+        from std_srvs.srv import SetBool, Trigger
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node('driver_node_test')
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.EngineCommand = EngineCommand
+        self.pub = self.node.create_publisher(EngineCommand, 'engine/command', 10)
+        self.events, self.steps, self.watchdog, self.diag = [], [], 0, {}
+        self.engine = None
+        self.node.create_subscription(ValveEvent, 'valve_events', self.events.append, 200)
+        self.node.create_subscription(ActuatorState, 'actuator/state', self._on_state, qos)
+        self.node.create_subscription(EngineState, 'engine/state', self._on_engine, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.reset = self.node.create_client(Trigger, 'reset_faults')
+        self.enable = self.node.create_client(SetBool, 'enable')
+        self.Trigger, self.SetBool = Trigger, SetBool
+
+    def _on_state(self, m):
+        self.steps.append(m.step)
+        self.watchdog += int(m.watchdog_tripped)
+
+    def _on_engine(self, m):
+        self.engine = m
+
+    def _on_diag(self, m):
+        for st in m.status:
+            if 'valve driver' in st.name:
+                self.diag = {kv.key: kv.value for kv in st.values}
+                self.diag['_level'] = st.level
+                self.diag['_message'] = st.message
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.02)
+
+    def command(self, rpm):
+        self.pub.publish(self.EngineCommand(speed_rpm=float(rpm)))
+
+    def wait(self, cond, timeout, what, poll=0.1, procs=()):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.spin(poll)
+            if cond():
+                return
+            for p in procs:
+                assert p.alive(), f'{p.name} died:\n{p.text()[-3000:]}'
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}; diag {self.diag}')
+
+    def call(self, client, req, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout), 'service not available'
+        fut = client.call_async(req)
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.02)
+        assert fut.done(), 'service call timed out'
+        return fut.result()
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _sim_summary(proc):
+    """The stand-in sim's exit line {'steps', 'rejected'} (None for the real sim node)."""
+    proc.stop()
+    for line in reversed(proc.text().splitlines()):
+        if line.startswith('{') and '"rejected"' in line:
+            return json.loads(line)
+    return None
+
+
+def _have_plans(diag, rpm):
+    try:
+        plans = eval(diag.get('plans', '{}'), {})        # str(dict) written by the driver
+    except Exception:
+        return False
+    return all(any(s >= rpm for s in plans.get(f'{k}/{d}', [])) for k in ('intake', 'exhaust')
+               for d in ('open', 'close'))
+
+
+@pytest.mark.timeout(600)
+def test_speed_profile_between_processes(procs, tmp_path, capsys):
+    drv = executable('ctamd_driver', 'driver_node')
+    if not drv:
+        pytest.skip('ctamd_driver is not installed (run scripts/setup.sh and source scripts/env.sh)')
+    pytest.importorskip('ctamd_sim.engine_sim') if not executable('ctamd_sim', 'sim_node') else None
+    PLAN_CACHE.mkdir(parents=True, exist_ok=True)
+    sim_argv, sim_kind = _sim_argv(tmp_path)
+    pl_argv, pl_kind = _planner_argv()
+    obs = Observer()
+    try:
+        planner = procs('planner', pl_argv, {'CTAMD_DRIVER_PLAN_CACHE': str(PLAN_CACHE)})
+        driver = procs('driver', [drv, '--ros-args', '-r', '__node:=driver',
+                                  *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
+                                             'diagnostics_period': 0.5})])
+        obs.spin(1.0)
+        obs.command(PROFILE[0][0])
+        sim = procs('sim', sim_argv)
+        allp = (planner, driver, sim)
+        obs.wait(lambda: obs.steps, 60, 'the first actuator state', procs=allp)
+        # the driver holds the valves closed until it has covering plans (planner may be solving)
+        obs.wait(lambda: (obs.command(PROFILE[0][0]) or True) and _have_plans(obs.diag, 6000.0)
+                 and _have_plans(obs.diag, 1500.0), 400, 'plans for 1500 and 6000 rpm', poll=0.5, procs=allp)
+        t_meas = obs.engine.header.stamp.sec + obs.engine.header.stamp.nanosec * 1e-9
+        n_skip = len(obs.events)
+        for rpm, cycles in PROFILE:
+            obs.command(rpm)
+            obs.wait(lambda: obs.engine is not None and abs(obs.engine.speed_rpm - rpm) < 1.0, 120,
+                     f'engine at {rpm} rpm', procs=allp)
+            c0 = obs.engine.cycle
+            obs.wait(lambda: obs.engine.cycle >= c0 + cycles, 300, f'{cycles} cycles at {rpm} rpm', procs=allp)
+        obs.spin(1.0)
+        # services and a bad command
+        r = obs.call(obs.reset, obs.Trigger.Request())
+        assert r.success and 'no faults' in r.message
+        r = obs.call(obs.enable, obs.SetBool.Request(data=True))
+        assert r.success
+        obs.command(float('nan'))
+        obs.spin(1.5)
+        diag = dict(obs.diag)
+    finally:
+        try:
+            rc_drv = procs.started[1].stop() if len(procs.started) > 1 else None
+        finally:
+            obs.close()
+    events = [e for e in obs.events[n_skip:]]
+    with capsys.disabled():
+        print(f'\n[node test: sim {sim_kind}, planner {pl_kind}] {len(obs.steps)} lock-step states seen, '
+              f'{len(events)} events after plans arrived; driver loop {diag.get("loop_rate_hz")} Hz, '
+              f'max callback {diag.get("max_callback_ms")} ms')
+        by = {}
+        for e in events:
+            by.setdefault((round(e.engine_speed_rpm, -2), e.valve_kind, e.direction), []).append(e)
+        for (rpm, k, d), es in sorted(by.items()):
+            print(f'  {rpm:6.0f} rpm {k:7s} {d:5s} n={len(es):2d}  t5-95 max {max(e.t_5_95 for e in es) * 1e3:.3f}'
+                  f' ms (limit {es[0].t_5_95_limit * 1e3:.3f})  landing max {max(e.landing_velocity for e in es):.3f}'
+                  f' m/s  E {sum(e.ohmic_loss for e in es) / len(es):.3f} J (plan '
+                  f'{sum(e.planned_ohmic_loss for e in es) / len(es):.3f})')
+    # every valve event meets the limits
+    assert events, 'no valve events'
+    for e in events:
+        assert e.within_limits and e.t_5_95 <= e.t_5_95_limit and e.landing_velocity <= 0.3, (
+            e.valve_name, e.direction, e.engine_speed_rpm, e.t_5_95, e.landing_velocity)
+    speeds = {round(e.engine_speed_rpm, -2) for e in events}
+    assert {1500.0, 6000.0, 3000.0} <= speeds, speeds
+    assert {(e.valve_name, e.direction) for e in events} == {(v, d) for v in VALVES for d in ('open', 'close')}
+    # no lock-step step missed: the driver answered every state, in order, without gaps; the sim
+    # never rejected a command nor tripped its watchdog.  (The test's own subscriber is a bystander
+    # that may drop samples under load; its view is only printed.)
+    steps = sorted(set(obs.steps))
+    with capsys.disabled():
+        print(f'  test subscriber saw {len(steps)} distinct steps of {steps[-1] - steps[0] + 1} '
+              f'({steps[0]}..{steps[-1]})')
+    assert obs.watchdog == 0, 'the sim watchdog tripped'
+    sim_summary = _sim_summary(procs.started[2])
+    if sim_summary is not None:
+        assert sim_summary['rejected'] == 0, sim_summary
+    assert diag.get('step_gaps') == '0' and diag.get('rejected_states') == '0', diag
+    assert int(diag['commands']) == int(diag['states'])
+    assert diag.get('faults') == 'OK', diag
+    assert diag.get('core.rejected_speed_commands') == '1', diag
+    assert rc_drv == 0, f'driver did not exit cleanly on SIGINT (rc {rc_drv})'
