@@ -266,7 +266,7 @@ class PlannerService:
         self.suite = suite or SuiteParams()
         self.cache = cache if cache is not None else PlanCache(None)
         self.cfg = config or ServiceConfig()
-        self.log = log or (lambda msg: None)
+        self.log = log if log is not None else (lambda msg: None)
         self._locks: dict[str, threading.Lock] = {}
         self._locks_guard = threading.Lock()
         self._verified: dict[tuple, Plan] = {}          # (cache key, exact rpm) → verified plan
@@ -557,6 +557,7 @@ class PlannerService:
         prof = g.evaluate(best.current) if best.current is not None else None
         worst, v = prof.worst() if prof is not None else ('stall', math.inf)
         how = 'the reference optimum' if best is ref else 'Nelder–Mead'
+        miss = 'the valve stalls before the far hump' if worst == 'stall' else f'exceeds {worst} by {100 * v:.1f} %'
         checked = '' if ref is not None else (' (not confirmed by the reference optimum)'
                                               if self.cfg.confirm_with_reference else '')
         if job.tightened:
@@ -573,7 +574,7 @@ class PlannerService:
                                'topology': self.suite.drive.topology, 'gas_force_peak': 0.0}[name]
                 return limit, (f'{name} {val} is too {"low" if name != "gas_force_peak" else "high"} for '
                                f'{job.rpm:g} rpm: the plan meets every limit with the node\'s {name} '
-                               f'{nominal_val}, but with {val} {how} exceeds {worst} by {100 * v:.1f} %{checked}')
+                               f'{nominal_val}, but with {val} the best plan of {how} {miss}{checked}')
         if worst == 'stall':
             return 'current_limit', f'the valve cannot be moved over its hump within the drive limits{checked}'
         active = []
