@@ -75,6 +75,8 @@ PARAMETERS = (
      (3, 64)),
     ('publish_depth', 8, _I, 'planned_trajectory history kept per (valve kind, direction) for late joiners',
      (8, 1000)),
+    ('service_queue_depth', 256, _I, 'plan_trajectory request queue (a burst beyond it would be dropped by DDS; '
+                                     'the ROS default is 10)', (10, 100000)),
 )
 
 
@@ -154,7 +156,11 @@ class PlannerNode(Node):
         self.pubs = {(k, d): self.create_publisher(ValveTrajectory, 'planned_trajectory', qos)
                      for k in VALVE_KINDS for d in DIRECTIONS}
         self.cbg = ReentrantCallbackGroup()
-        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, callback_group=self.cbg)
+        # services default to KEEP_LAST 10: a burst of requests would lose all but ~10
+        srv_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p['service_queue_depth']),
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, qos_profile=srv_qos,
+                                       callback_group=self.cbg)
         self._presolve_thread = None
         if self.cache.errors:
             self.get_logger().warning(f'{len(self.cache.errors)} unreadable cache entries ignored')
