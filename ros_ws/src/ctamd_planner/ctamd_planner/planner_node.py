@@ -145,6 +145,8 @@ class PlannerNode(Node):
 
         self._waiting = 0
         self._waiting_lock = threading.Lock()
+        self._active = 0                     # service callbacks running (shutdown waits for them)
+        self._active_lock = threading.Lock()
         self._last_published: dict[tuple, tuple] = {}
         self._publish_lock = threading.Lock()
         self.stats = {'requests': 0, 'errors': 0, 'from_cache': 0, 'solved': 0, 'shared': 0}
@@ -223,6 +225,15 @@ class PlannerNode(Node):
 
     # -- the service -----------------------------------------------------------------
     def _on_request(self, req, resp):
+        with self._active_lock:
+            self._active += 1
+        try:
+            return self._answer(req, resp)
+        finally:
+            with self._active_lock:
+                self._active -= 1
+
+    def _answer(self, req, resp):
         t0 = time.monotonic()
         self.stats['requests'] += 1
         try:
@@ -311,6 +322,16 @@ class PlannerNode(Node):
         """Stop solves without waiting for them (they stop at their next evaluation)."""
         self.sched.shutdown()
 
+    def wait_idle(self, timeout: float) -> bool:
+        """Wait until no service callback runs (waiting ones return once their solve is cancelled)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._active_lock:
+                if self._active == 0:
+                    return True
+            time.sleep(0.01)
+        return False
+
 
 def _describe(req) -> str:
     try:
@@ -341,6 +362,9 @@ def main(args=None):
         if executor is not None:
             executor.shutdown(timeout_sec=2.0)
         if node is not None:
+            # rclpy 7.1.6's Executor.shutdown does not wait for running callbacks: destroying the
+            # node under a callback still sending its response can crash, so wait for them here
+            node.wait_idle(3.0)
             node.destroy_node()
         rclpy.try_shutdown()
     return rc

@@ -1,0 +1,266 @@
+#!/usr/bin/env python3
+"""Benchmark the CTAMD planner: one row per grid speed, then service latency between processes.
+
+    source scripts/env.sh
+    python scripts/bench_planner.py                          # default grid, NM budget 15000
+    python scripts/bench_planner.py --grid 6000 --uncached 3
+    python scripts/bench_planner.py --max-evaluations 3000 --skip-latency --json out.json
+
+Table (direction --direction, default opening; the model of --model-file or
+ctamd_model's defaults): ohmic loss of the cubic baseline, of Nelder–Mead and
+of the reference optimum and the NM gap to it; the transition time the NM plan
+uses (5–95 % and seat-to-stop) against what the speed allows; landing velocity,
+peak current and voltage; the current sign and the switches it needs
+(bipolar → H-bridge, 4; one sign → 1); NM evaluations and wall time.  The
+solves go through ctamd_planner.service exactly as the node makes them
+(fastest speed first, each slower one warm-started from its neighbour) into a
+fresh cache folder.
+
+Latency: the installed planner_node runs as a subprocess (its own free ROS
+domain, discovery on localhost) on that cache folder, a client in this process
+times plan_trajectory round trips: cached requests (the grid, both
+directions) and uncached ones (speeds between the grid points: each a new
+warm-started Nelder–Mead solve).  The node is stopped with SIGINT, then SIGTERM.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+for pkg in ('ctamd_planner', 'ctamd_model'):
+    p = str(REPO / 'ros_ws' / 'src' / pkg)
+    if p not in sys.path:
+        sys.path.append(p)
+
+import numpy as np  # noqa: E402
+
+from ctamd_model import SuiteParams  # noqa: E402
+from ctamd_planner.cache import PlanCache  # noqa: E402
+from ctamd_planner.errors import PlannerError  # noqa: E402
+from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig  # noqa: E402
+
+
+def _harness():
+    for path in (REPO / 'tests' / 'conftest.py', REPO / 'tests' / 'sim' / 'conftest.py'):
+        if path.is_file() and 'class NodeProcess' in path.read_text(errors='replace'):
+            spec = importlib.util.spec_from_file_location('ctamd_test_harness', path)
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules['ctamd_test_harness'] = mod
+            spec.loader.exec_module(mod)
+            return mod
+    raise SystemExit('no process harness (tests/sim/conftest.py) to start the node with')
+
+
+def pct(values, q):
+    v = sorted(values)
+    if not v:
+        return float('nan')
+    k = (len(v) - 1) * q / 100.0
+    lo, hi = math.floor(k), math.ceil(k)
+    return v[lo] + (v[hi] - v[lo]) * (k - lo)
+
+
+# -- the table ----------------------------------------------------------------------------
+def solve_rows(svc: PlannerService, grid, direction, log=print):
+    rows = []
+    for rpm in sorted(grid, reverse=True):
+        row = {'rpm': rpm}
+        req = PlanRequest(rpm, 'intake', direction)
+        try:
+            b = svc.plan(PlanRequest(rpm, 'intake', direction, 'baseline')).metrics
+            row['baseline'] = b['ohmic_loss']
+            row['baseline_sign'] = b['current_sign']
+        except PlannerError as e:
+            row['baseline'], row['baseline_error'] = float('nan'), str(e)
+        t0 = time.perf_counter()
+        try:
+            s = svc.plan(req)
+            m = s.metrics
+            row.update(nm=m['ohmic_loss'], method=s.solved.method, t_5_95=m['t_5_95'], t_5_95_limit=m['t_5_95_limit'],
+                       duration=m['duration'], duration_limit=m['duration_limit'],
+                       landing=m['landing_velocity'], i_peak=m['peak_current'], v_peak=m['peak_voltage'],
+                       sign=m['current_sign'], switches=m['switches_needed'], evaluations=m['evaluations'],
+                       nm_wall=m['solve_wall_time'], supply=m['supply_energy'])
+        except PlannerError as e:
+            row.update(nm=float('nan'), nm_error=f'code {e.code}: {e}')
+        row['nm_total_wall'] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            r = svc.plan(PlanRequest(rpm, 'intake', direction, 'reference')).metrics
+            row['reference'] = r['ohmic_loss']
+            row['ref_wall'] = r['solve_wall_time']
+        except PlannerError as e:
+            row['reference'], row['ref_error'] = float('nan'), f'code {e.code}: {e}'
+        row['ref_total_wall'] = time.perf_counter() - t0
+        if math.isfinite(row.get('nm', math.nan)) and math.isfinite(row.get('reference', math.nan)):
+            row['gap'] = row['nm'] / row['reference'] - 1.0
+        log(f'[bench] {rpm:g} rpm: NM {row.get("nm", float("nan")):.4g} J '
+            f'({row.get("nm_error", "ok")}), reference {row.get("reference", float("nan")):.4g} J '
+            f'({row.get("ref_error", "ok")}), baseline {row.get("baseline", float("nan")):.4g} J')
+        rows.append(row)
+    return sorted(rows, key=lambda r: r['rpm'])
+
+
+def print_table(rows, direction, budget):
+    print(f'\nCTAMD planner, {direction}ing, Nelder–Mead budget {budget}, one row per grid speed')
+    hdr = ('rpm', 'E_base J', 'E_NM J', 'E_ref J', 'gap %', 't5-95 ms', '(limit)', 'total ms', '(limit)',
+           'v_land m/s', 'I_pk A', 'V_pk V', 'sign', 'switches', 'NM evals', 'NM wall s')
+    fmt = '{:>6} {:>9} {:>8} {:>8} {:>6} {:>8} {:>7} {:>8} {:>7} {:>10} {:>7} {:>7} {:>5} {:>8} {:>8} {:>9}'
+    print(fmt.format(*hdr))
+    print('-' * 134)
+
+    def f(v, spec):
+        return format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else '-'
+    for r in rows:
+        sign = {1: '+', -1: '-', 0: '0', 2: '+/-'}.get(r.get('sign'), '-')
+        print(fmt.format(f(r['rpm'], '.0f'), f(r.get('baseline'), '.4f'), f(r.get('nm'), '.4f'),
+                         f(r.get('reference'), '.4f'), f(100 * r['gap'], '.1f') if 'gap' in r else '-',
+                         f(1e3 * r.get('t_5_95', math.nan), '.3f'), f(1e3 * r.get('t_5_95_limit', math.nan), '.2f'),
+                         f(1e3 * r.get('duration', math.nan), '.3f'), f(1e3 * r.get('duration_limit', math.nan), '.2f'),
+                         f(r.get('landing'), '.3f'), f(r.get('i_peak'), '.1f'), f(r.get('v_peak'), '.1f'), sign,
+                         f(r.get('switches'), 'd'), f(r.get('evaluations'), 'd'), f(r.get('nm_wall'), '.1f')))
+    for r in rows:
+        for k in ('nm_error', 'ref_error', 'baseline_error'):
+            if k in r:
+                print(f'  {r["rpm"]:g} rpm {k.split("_")[0]}: {r[k]}')
+        if r.get('method') == 'reference':
+            print(f'  {r["rpm"]:g} rpm: Nelder–Mead missed; the node serves the reference plan (fallback)')
+        if 'gap' in r and r['gap'] < -1e-3:
+            print(f'  {r["rpm"]:g} rpm: the reference ended above Nelder–Mead (SLSQP stopped on its iteration '
+                  'limit): the gap is negative')
+    print('  baseline: the cubic-in-time (constant-torque BLDC) trajectory with the same 5-95 % time; '
+          'it needs current of both signs (H-bridge, 4 switches)')
+
+
+# -- latency between two processes ------------------------------------------------------------
+def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, model_file, log=print):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ctamd_interfaces.srv import PlanTrajectory
+    h = _harness()
+    exe = REPO / 'ros_ws' / 'install' / 'ctamd_planner' / 'lib' / 'ctamd_planner' / 'planner_node'
+    if not exe.is_file():
+        raise SystemExit(f'{exe} is not built: bash scripts/setup.sh')
+    domain = h.unique_domain_id()
+    args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=false', '-p', f'max_evaluations:={budget}',
+            '-p', 'speed_grid_rpm:=[' + ','.join(f'{g:.1f}' for g in grid) + ']']
+    if model_file:
+        args += ['-p', f'model_file:={model_file}']
+    logf = Path(cache_dir) / 'planner_node.log'
+    proc = h.NodeProcess([str(exe)], h.ros_env(domain), logf, ros_args=args)
+    proc.start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_planner_client', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
+    cli = node.create_client(PlanTrajectory, 'plan_trajectory', qos_profile=qos)
+    out = {'cached': [], 'uncached': [], 'errors': []}
+    try:
+        t_end = time.monotonic() + 30
+        while not cli.service_is_ready() and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        if not cli.service_is_ready():
+            raise SystemExit(f'planner_node did not come up; log {logf}')
+
+        def call(rpm, d, timeout=900.0):
+            r = PlanTrajectory.Request()
+            r.engine_speed_rpm, r.valve_kind, r.direction = float(rpm), 'intake', d
+            t0 = time.perf_counter()
+            f = cli.call_async(r)
+            deadline = time.monotonic() + timeout
+            while not f.done() and time.monotonic() < deadline:
+                ex.spin_once(timeout_sec=0.01)
+            dt = time.perf_counter() - t0
+            res = f.result() if f.done() else None
+            return dt, res
+
+        for i in range(3):                 # warm-up (connections, the node's verification memo)
+            call(grid[i % len(grid)], direction)
+        for i in range(n_cached):
+            rpm, d = grid[i % len(grid)], direction      # the table solved this direction
+            dt, res = call(rpm, d)
+            if res is None or res.code != 0 or not res.from_cache:
+                out['errors'].append(f'cached {rpm:g} {d}: {None if res is None else (res.code, res.message)}')
+            else:
+                out['cached'].append(dt)
+        pts = sorted(grid)
+        mids = [0.5 * (a + b) for a, b in zip(pts[:-1], pts[1:])] or [pts[0] * 0.9]
+        speeds = [mids[i % len(mids)] + 37.0 * (i // len(mids)) for i in range(n_uncached)]
+        for rpm in speeds:
+            dt, res = call(rpm, direction)
+            if res is None or res.code != 0 or res.from_cache:
+                out['errors'].append(f'uncached {rpm:g}: {None if res is None else (res.code, res.message)}')
+            else:
+                out['uncached'].append(dt)
+                log(f'[bench] uncached {rpm:g} rpm: {dt:.2f} s')
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        rc = proc.stop()
+        out['node_exit'] = rc
+    return out
+
+
+def print_latency(lat):
+    print('\nplan_trajectory service latency between two processes (client round trip, wall clock):')
+    for k in ('cached', 'uncached'):
+        v = lat[k]
+        if v:
+            print(f'  {k:>8}: n={len(v):4d}  median {1e3 * statistics.median(v):9.2f} ms   '
+                  f'p99 {1e3 * pct(v, 99):9.2f} ms   max {1e3 * max(v):9.2f} ms')
+        else:
+            print(f'  {k:>8}: no samples')
+    for e in lat['errors']:
+        print(f'  error: {e}')
+    print(f'  node exit code after SIGINT: {lat.get("node_exit")}')
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--grid', type=float, nargs='+', default=[1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0])
+    ap.add_argument('--direction', choices=('open', 'close'), default='open')
+    ap.add_argument('--max-evaluations', type=int, default=15000, help='Nelder–Mead budget (table and node)')
+    ap.add_argument('--reference-time-limit', type=float, default=600.0, help='s per reference solve')
+    ap.add_argument('--model-file', default='', help="model YAML ('' = ctamd_model defaults)")
+    ap.add_argument('--cache-dir', default='', help='cache folder (default: a fresh temporary one)')
+    ap.add_argument('--cached', type=int, default=200, help='cached requests timed')
+    ap.add_argument('--uncached', type=int, default=5, help='uncached requests timed (each a solve)')
+    ap.add_argument('--skip-latency', action='store_true')
+    ap.add_argument('--json', help='write the rows and latencies here')
+    a = ap.parse_args(argv)
+
+    suite = SuiteParams.from_yaml(a.model_file) if a.model_file else SuiteParams()
+    cache_dir = a.cache_dir or tempfile.mkdtemp(prefix='ctamd_bench_planner_')
+    cfg = ServiceConfig(max_evaluations=a.max_evaluations, reference_time_limit=a.reference_time_limit,
+                        solve_time_limit=36000.0)
+    svc = PlannerService(suite, PlanCache(cache_dir), cfg, log=lambda m: print(f'[planner] {m}', flush=True))
+    t0 = time.perf_counter()
+    rows = solve_rows(svc, a.grid, a.direction)
+    print(f'[bench] table solved in {time.perf_counter() - t0:.0f} s (cache {cache_dir})')
+    print_table(rows, a.direction, a.max_evaluations)
+    lat = None
+    if not a.skip_latency:
+        lat = measure_latency(cache_dir, sorted(a.grid), a.max_evaluations, a.cached, a.uncached, a.direction,
+                              a.model_file)
+        print_latency(lat)
+    if a.json:
+        Path(a.json).write_text(json.dumps({'rows': rows, 'latency': lat}, indent=1, default=float))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
