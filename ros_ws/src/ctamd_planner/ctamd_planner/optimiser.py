@@ -1,28 +1,26 @@
-"""Nelder–Mead over a few-knot current shape in the phase plane (the paper's method).
+"""Nelder–Mead over a few-coefficient current shape in the phase plane (the paper's method).
 
-Parametrisation (``KnotShape``), over the powered stroke s ∈ [0, 1] (start
-contact → far hump), split at mid-stroke:
+Parametrisation (``BernsteinShape``): in each half-stroke the current magnitude
+is a Bernstein polynomial of u = (θe/θe_contact)², the squared electrical angle
+normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop):
 
-    first half  (accelerate):  I = σ·|f_e(θ)|·q1(u)²
-    second half (brake):       I = σ·a·|f_e(θ)|·q2(u)²·ramp(s)
+    first half  (accelerate):  |I| = Σ_k w_k·b_k,n(u),   w_n = start current (pinned)
+    second half (brake):       |I| = a·Σ_k v_k·b_k,n(u), v_n = 0 (no current at the stop)
 
-- q1, q2 are natural cubic splines through K1, K2 knot values placed at
-  Chebyshev points of each half (dense at the ends, where the optimum current
-  is large and changes fastest);
-- σ is the one current sign the actuator needs (−1 here): the square makes the
-  plan one-sign BY CONSTRUCTION, whatever Nelder–Mead tries;
-- |f_e| makes I vanish at mid-stroke on both sides, where the motor has no
-  torque and current would only cost loss (also continuous across the halves);
-- ramp(s) = min(1, (1 − s)/δ) brings the braking current to zero at the far
-  hump over a width δ (a parameter, log-coded): the optimum brakes as late as
-  the voltage allows, then the valve crosses the hump and latches on zero
-  current;
-- the last knot of q2 is fixed to 1 and its scale ``a`` is not searched but
-  solved in closed form so the valve crosses the far hump at exactly the
-  planned ``hump_velocity`` (the electrical work is linear in a).  So the
-  energy/landing constraint is exact, and Nelder–Mead has no flat direction.
+- w_k = x_k², v_k = x_k² ≥ 0, and the current carries the one sign σ the
+  actuator needs (−1 here): the plan is one-sign BY CONSTRUCTION;
+- u is even and smooth in θe, so |I| is smooth through mid-stroke, where the
+  reference optimum has zero slope (I ∝ θe² there);
+- a Bernstein polynomial with non-negative coefficients stays between its
+  coefficients and cannot wiggle, so Nelder–Mead's moves change the shape
+  gently (natural splines of the knot values, tried first, did not: see README);
+- the brake scale ``a`` is not searched but solved in closed form so the valve
+  crosses the far hump at exactly ``hump_velocity`` (the work is linear in a);
+- the result passes a vectorised voltage slew limiter, so the rise off the
+  seat and the ramp-down before the far hump are what the bus allows.
 
-x = [q1 (K1 values), q2 (K2 − 1 values), log δ]: 10 numbers by default.
+Degree 6 per half gives x of 6 + 6 = 12 numbers: within ~1.5 % of the 80-node
+SLSQP reference at 6000 rpm (degree 3: +32 %, 4: +8 %, 5: +2.3 %).
 
 Constraints (5–95 % time, total time, peak current, bus voltage with L·dI/dt
 and back-EMF, landing velocity, one sign) enter as an exact (L1) penalty with a
@@ -31,13 +29,7 @@ the binding constraint; the plan is made against (1 − time_margin)·limit so t
 forward-simulated plan keeps a little slack.  A stalled valve (ω² ≤ 0 after the
 start) scores a large value graded by the deficit, so the simplex can climb out.
 Nelder–Mead is restarted from its best point (a fresh simplex) until a restart
-improves by less than 1e-5 relative — plain NM stalls on these curved valleys.
-
-What was tried and did worse (see README): pinning the braking current to zero
-at the hump through the square (I ∝ (1 − s)² near the end: 40 % too much loss,
-infeasible at 6000 rpm); a free scale on q2 (a flat direction: slower); a
-position-in-time polynomial (the singular mid-stroke needs an exact symmetry
-that a non-zero landing velocity breaks).
+improves by less than ``tol`` relative — plain NM stalls on these curved valleys.
 """
 from __future__ import annotations
 
@@ -45,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.special import comb
 from scipy.optimize import minimize
 
 from .errors import Infeasible
@@ -55,56 +47,40 @@ PENALTY = 20.0        # J per unit of normalised violation (multipliers are ~1 J
 STALL_SCORE = 50.0
 
 
-def _chebyshev(k):
-    return (1.0 - np.cos(np.linspace(0.0, np.pi, k))) / 2.0
+def _bernstein(n, u):
+    return np.stack([comb(n, k) * u ** k * (1.0 - u) ** (n - k) for k in range(n + 1)], axis=1)
 
 
-def _spline_basis(knots, u):
-    B = np.empty((u.size, len(knots)))
-    eye = np.eye(len(knots))
-    for j in range(len(knots)):
-        B[:, j] = CubicSpline(knots, eye[j], bc_type='natural')(u)
-    return B
-
-
-class KnotShape:
+class BernsteinShape:
     """The few-parameter current shape; see the module docstring."""
 
-    def __init__(self, grid: PhaseGrid, k1: int = 6, k2: int = 6, use_fe: bool = True, pos: bool = True):
+    def __init__(self, grid: PhaseGrid, degree: int = 6):
         self.g = grid
-        self.use_fe, self.pos = use_fe, pos
         self.passes = 3
-        self.k1, self.k2 = k1, k2
-        s, sm = grid.s, grid.s_mid
-        idx = np.arange(s.size)
+        self.degree = degree
+        a = grid.a
+        idx = np.arange(grid.s.size)
         self.first = idx <= grid.i_mid
         self.second = (idx > grid.i_mid) & grid.powered
-        u1 = np.where(self.first, s / sm, 0.0)
-        u2 = np.where(self.second, (s - sm) / (1.0 - sm), 0.0)
-        a = grid.a
-        fe = np.abs(grid.kf) / a.Kt if use_fe else np.ones_like(grid.s)
-        self.B1 = _spline_basis(_chebyshev(k1), u1) * self.first[:, None]
-        self.B2 = _spline_basis(_chebyshev(k2), u2) * self.second[:, None]
-        self.fe = fe
+        u = np.clip((a.pole_pairs * grid.theta / np.radians(a.stop_deg)) ** 2, 0.0, 1.0)
+        B = _bernstein(degree, u)
+        self.B1 = B * self.first[:, None]
+        self.B2 = B * self.second[:, None]
         self.sign = grid.prob.sign
-        self.n = k1 + k2 - 1
+        self.n = 2 * degree
 
     def initial(self) -> np.ndarray:
         """A generic start: a strong push off the contact, a mild brake."""
-        x = np.concatenate([np.full(self.k1, 6.0), np.full(self.k2 - 2, 4.0)])
-        return x
+        return np.full(self.n, 5.0)
 
     def parts(self, x):
-        """Unlimited targets: first-half current and unit-scale second-half current."""
+        """Unlimited magnitudes: first-half current and unit-scale second-half current."""
         x = np.asarray(x, dtype=float)
-        q1 = x[:self.k1]
-        q2 = np.concatenate([q1[-1:], x[self.k1:self.k1 + self.k2 - 2], [1.0]])
-        h1, h2 = self.B1 @ q1, self.B2 @ q2
-        if self.pos:
-            h1, h2 = np.maximum(h1, 0.0), np.maximum(h2, 0.0)
-        m1 = self.fe * h1 ** 2
-        m1[0] = min(m1[0], self.g.start_current_max)
-        m2 = self.fe * h2 ** 2
+        n = self.degree
+        w1 = np.append(x[:n] ** 2, self.g.start_current_max)
+        w2 = np.append(x[n:] ** 2, 0.0)
+        m1 = self.B1 @ w1
+        m2 = self.B2 @ w2
         m2[self.g.i_far:] = 0.0
         return m1, m2
 
@@ -142,8 +118,10 @@ class KnotShape:
         kw = g.kf * self.sign
         w1 = g.cumwork(kw * m1)[g.i_far]
         w2 = g.cumwork(kw * m2)[g.i_far]
-        ext = g.ext_torque(np.zeros_like(g.theta))
-        need = g.required_far_work(g.cumwork(ext)[g.i_far])
+        # A gas force depends on time, which is not known yet: start without it
+        # and let the passes below converge the fixed point on t(θ).
+        ext = np.zeros_like(g.theta)
+        need = g.required_far_work(0.0)
         a = (need - w1) / w2 if w2 != 0 else -1.0
         if a < 0:
             return self.sign * m1, a, None
@@ -164,7 +142,7 @@ class KnotShape:
         return cur, a, prof
 
 
-def score(shape: KnotShape, x) -> float:
+def score(shape: BernsteinShape, x) -> float:
     cur, a, prof = shape.current(x)
     if a < 0:   # the first half alone overshoots the hump energy: would need a second sign
         return STALL_SCORE + 10.0 * min(-a, 1e3) / (1.0 + min(-a, 1e3))
@@ -187,10 +165,10 @@ class NMResult:
     score: float
 
 
-def nelder_mead(grid: PhaseGrid, x0=None, k1: int = 6, k2: int = 6, max_evaluations: int = 30000,
-                tol: float = 1e-5, **shape_kw) -> NMResult:
-    """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same k1, k2)."""
-    shape = KnotShape(grid, k1, k2, **shape_kw)
+def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int = 40000,
+                tol: float = 1e-6) -> NMResult:
+    """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same degree)."""
+    shape = BernsteinShape(grid, degree)
     t0 = time.perf_counter()
     n_eval = 0
     cands = [np.asarray(x0, dtype=float)] if x0 is not None and len(x0) == shape.n else []

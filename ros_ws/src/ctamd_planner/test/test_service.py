@@ -269,7 +269,9 @@ def test_nelder_mead_miss_falls_back_to_the_reference(solved, cache_dir, monkeyp
     real_nm = service_mod.nelder_mead
 
     def weak_nm(grid, x0=None, max_evaluations=0, **kw):
-        return real_nm(grid, x0=None, max_evaluations=3)             # never feasible
+        r = real_nm(grid, x0=None, max_evaluations=1)
+        r.profile.violations['t_5_95'] = 0.5                          # never feasible
+        return r
 
     def fake_reference(grid, starts=(), **kw):
         prof = grid.evaluate(good.current)
