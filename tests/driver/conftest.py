@@ -23,11 +23,29 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 
 
+def _busy(domain_id: int) -> bool:
+    """Some DDS participant binds a port of this domain (7400 + 250·D ... +249)."""
+    lo = 7400 + 250 * domain_id
+    for f in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            for ln in Path(f).read_text().splitlines()[1:]:
+                parts = ln.split()
+                if len(parts) > 1 and lo <= int(parts[1].rsplit(':', 1)[1], 16) < lo + 250:
+                    return True
+        except OSError:
+            pass
+    return False
+
+
 def _domain_id() -> int:
     env = os.environ.get('ROS_DOMAIN_ID')
     if env:
         return int(env)
-    return 102 + os.getpid() % 100      # 102..201, clear of test.sh's 1..101
+    for i in range(100):                 # 102..201, clear of test.sh's 1..101
+        d = 102 + (os.getpid() + i) % 100
+        if not _busy(d):
+            return d
+    return 102 + os.getpid() % 100
 
 
 @pytest.fixture(scope='session')

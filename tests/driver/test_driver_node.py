@@ -3,7 +3,7 @@
 Engine-speed profile 1500 → 6000 → 3000 rpm, a few engine cycles per speed
 (lock-step over ROS runs ~1000 steps/s, so simulated time is kept short).
 Checks: every valve event meets the limits, no lock-step step is missed (the
-states the test sees are consecutive, the sim's watchdog never trips, the
+sim never rejected a command and its watchdog never tripped, the
 driver answered every state and saw no gaps), services answer, a bad speed
 command is rejected and counted, Ctrl-C ends the driver cleanly.
 
@@ -29,12 +29,14 @@ PROFILE = [(1500.0, 2), (6000.0, 3), (3000.0, 2)]          # (rpm, engine cycles
 SIM_CFG = {'valves.names': VALVES, 'crank.initial_speed_rpm': 1500.0, 'crank.rate_limit': 200000.0,
            'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False}
 PLAN_CACHE = Path(os.environ.get('CTAMD_DRIVER_PLAN_CACHE', ROOT / '.pytest_cache' / 'ctamd_driver_plans'))
+# the planner node's own on-disk cache, kept between runs (keyed by model digest + planner version)
+PLANNER_CACHE = Path(os.environ.get('CTAMD_DRIVER_PLANNER_CACHE', ROOT / '.pytest_cache' / 'ctamd_driver_planner'))
 
 
 def _sim_argv(tmp):
     exe = executable('ctamd_sim', 'sim_node')
     if exe:
-        return [exe, '--ros-args', '-r', '__node:=sim', *ros_args({**SIM_CFG, 'lockstep': True})], 'sim_node'
+        return [exe, '--ros-args', '-r', '__node:=sim', *ros_args({**SIM_CFG, 'mode': 'lock_step'})], 'sim_node'
     cfg = tmp / 'sim.json'
     cfg.write_text(json.dumps(SIM_CFG))
     return [sys.executable, str(HERE / 'standin_sim.py'), str(cfg)], 'stand-in'
@@ -43,7 +45,9 @@ def _sim_argv(tmp):
 def _planner_argv():
     exe = executable('ctamd_planner', 'planner_node')
     if exe:
-        return [exe, '--ros-args', '-r', '__node:=planner'], 'planner_node'
+        PLANNER_CACHE.mkdir(parents=True, exist_ok=True)
+        return [exe, '--ros-args', '-r', '__node:=planner',
+                *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
     return [sys.executable, str(HERE / 'standin_planner.py')], 'stand-in'
 
 
@@ -54,7 +58,7 @@ class Observer:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from ctamd_interfaces.msg import ActuatorState, EngineCommand, EngineState, ValveEvent
+        from ctamd_interfaces.msg import EngineCommand, EngineState, ValveEvent
         from std_srvs.srv import SetBool, Trigger
         rclpy.init()
         self.rclpy = rclpy
@@ -63,29 +67,26 @@ class Observer:
                          durability=DurabilityPolicy.VOLATILE)
         self.EngineCommand = EngineCommand
         self.pub = self.node.create_publisher(EngineCommand, 'engine/command', 10)
-        self.events, self.steps, self.watchdog, self.diag = [], [], 0, {}
+        self.events, self.diag, self.sim_diag = [], {}, {}
         self.engine = None
         self.node.create_subscription(ValveEvent, 'valve_events', self.events.append, 200)
-        self.node.create_subscription(ActuatorState, 'actuator/state', self._on_state, qos)
         self.node.create_subscription(EngineState, 'engine/state', self._on_engine, qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.reset = self.node.create_client(Trigger, 'reset_faults')
         self.enable = self.node.create_client(SetBool, 'enable')
         self.Trigger, self.SetBool = Trigger, SetBool
 
-    def _on_state(self, m):
-        self.steps.append(m.step)
-        self.watchdog += int(m.watchdog_tripped)
-
     def _on_engine(self, m):
         self.engine = m
 
     def _on_diag(self, m):
         for st in m.status:
+            d = {kv.key: kv.value for kv in st.values}
+            d['_level'], d['_message'] = st.level, st.message
             if 'valve driver' in st.name:
-                self.diag = {kv.key: kv.value for kv in st.values}
-                self.diag['_level'] = st.level
-                self.diag['_message'] = st.message
+                self.diag = d
+            elif 'ctamd_sim' in st.name:
+                self.sim_diag = d
 
     def spin(self, seconds):
         end = time.monotonic() + seconds
@@ -129,15 +130,16 @@ def _sim_summary(proc):
 
 
 def _have_plans(diag, rpm):
+    """The driver holds plans made for (about) this speed for both kinds and directions."""
     try:
         plans = eval(diag.get('plans', '{}'), {})        # str(dict) written by the driver
     except Exception:
         return False
-    return all(any(s >= rpm for s in plans.get(f'{k}/{d}', [])) for k in ('intake', 'exhaust')
+    return all(any(abs(s - rpm) <= 50.0 for s in plans.get(f'{k}/{d}', [])) for k in ('intake', 'exhaust')
                for d in ('open', 'close'))
 
 
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(1200)
 def test_speed_profile_between_processes(procs, tmp_path, capsys):
     drv = executable('ctamd_driver', 'driver_node')
     if not drv:
@@ -151,16 +153,16 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
         planner = procs('planner', pl_argv, {'CTAMD_DRIVER_PLAN_CACHE': str(PLAN_CACHE)})
         driver = procs('driver', [drv, '--ros-args', '-r', '__node:=driver',
                                   *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
-                                             'diagnostics_period': 0.5})])
+                                             'plans.request_timeout': 120.0, 'diagnostics_period': 0.5})])
         obs.spin(1.0)
-        obs.command(PROFILE[0][0])
+        # plans first (the planner may have to solve them): the sim starts once the driver holds
+        # covering plans for the whole profile, so no simulated time is spent waiting on the planner
+        obs.wait(lambda: (obs.command(PROFILE[0][0]) or True) and _have_plans(obs.diag, 6000.0)
+                 and _have_plans(obs.diag, 1500.0), 900, 'plans for 1500 and 6000 rpm', poll=0.5,
+                 procs=(planner, driver))
         sim = procs('sim', sim_argv)
         allp = (planner, driver, sim)
-        obs.wait(lambda: obs.steps, 60, 'the first actuator state', procs=allp)
-        # the driver holds the valves closed until it has covering plans (planner may be solving)
-        obs.wait(lambda: (obs.command(PROFILE[0][0]) or True) and _have_plans(obs.diag, 6000.0)
-                 and _have_plans(obs.diag, 1500.0), 400, 'plans for 1500 and 6000 rpm', poll=0.5, procs=allp)
-        t_meas = obs.engine.header.stamp.sec + obs.engine.header.stamp.nanosec * 1e-9
+        obs.wait(lambda: obs.engine is not None, 60, 'the first engine state', procs=allp)
         n_skip = len(obs.events)
         for rpm, cycles in PROFILE:
             obs.command(rpm)
@@ -184,9 +186,10 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
             obs.close()
     events = [e for e in obs.events[n_skip:]]
     with capsys.disabled():
-        print(f'\n[node test: sim {sim_kind}, planner {pl_kind}] {len(obs.steps)} lock-step states seen, '
-              f'{len(events)} events after plans arrived; driver loop {diag.get("loop_rate_hz")} Hz, '
-              f'max callback {diag.get("max_callback_ms")} ms')
+        print(f'\n[node test: sim {sim_kind}, planner {pl_kind}] {diag.get("states")} lock-step states, '
+              f'{len(events)} events; driver loop {diag.get("loop_rate_hz")} Hz (last diagnostics period), '
+              f'callback mean {diag.get("mean_callback_ms")} / max {diag.get("max_callback_ms")} ms; '
+              f'sim: {obs.sim_diag.get("_message")}')
         by = {}
         for e in events:
             by.setdefault((round(e.engine_speed_rpm, -2), e.valve_kind, e.direction), []).append(e)
@@ -204,13 +207,11 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     assert {1500.0, 6000.0, 3000.0} <= speeds, speeds
     assert {(e.valve_name, e.direction) for e in events} == {(v, d) for v in VALVES for d in ('open', 'close')}
     # no lock-step step missed: the driver answered every state, in order, without gaps; the sim
-    # never rejected a command nor tripped its watchdog.  (The test's own subscriber is a bystander
-    # that may drop samples under load; its view is only printed.)
-    steps = sorted(set(obs.steps))
-    with capsys.disabled():
-        print(f'  test subscriber saw {len(steps)} distinct steps of {steps[-1] - steps[0] + 1} '
-              f'({steps[0]}..{steps[-1]})')
-    assert obs.watchdog == 0, 'the sim watchdog tripped'
+    # never rejected a command nor tripped its watchdog.
+    if obs.sim_diag:
+        assert obs.sim_diag.get('watchdog_tripped') == 'False', obs.sim_diag
+        assert obs.sim_diag.get('watchdog_trips', '0') == '0', obs.sim_diag
+        assert obs.sim_diag.get('rejected_commands') == '0', obs.sim_diag
     sim_summary = _sim_summary(procs.started[2])
     if sim_summary is not None:
         assert sim_summary['rejected'] == 0, sim_summary

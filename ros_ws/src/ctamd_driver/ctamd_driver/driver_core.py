@@ -67,7 +67,7 @@ class DriverConfig:
     start_enabled: bool = True
     replan_deadband_rpm: float = 50.0
     replan_deadband_frac: float = 0.02
-    plan_request_timeout: float = 10.0          # s (caller's clock)
+    plan_request_timeout: float = 60.0          # s (caller's clock); an uncached solve takes ~10-60 s
     plan_retry_min: float = 0.5
     plan_retry_max: float = 8.0
     prefetch_rpm: tuple = (6000.0,)
@@ -159,8 +159,14 @@ class DriverCore:
         self._zeros_b = np.zeros(n, dtype=bool)
         self._zeros_i = np.zeros(n, dtype=int)
         self._nan = np.full(n, np.nan)
-        self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool), {})
-        self._sel_key, self._sel = None, None
+        self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool))
+        self._kind_key, self._kind_ok = None, {}
+        self._can_open_arr = np.zeros(n, dtype=bool)
+        self._lock: list[Plan | None] = [None] * n       # plan of each valve's pending event
+        self._lead = np.full(n, np.nan)
+        self._lock_rpm = np.full(n, -1.0)
+        self._lock_ver = np.full(n, -1)
+        self._lock_store_ver = -1
         self._timeout_steps = int(math.ceil(config.supervisor.landing_timeout_s / dt))
         self._last_seated = self._last_at_stop = None
 
@@ -228,6 +234,8 @@ class DriverCore:
             idle = self.phase == IDLE
             self.scheduler.resync(idle & ~self._last_at_stop, closed=True)
             self.scheduler.resync(idle & self._last_at_stop, closed=False)
+            for i in np.flatnonzero(idle).tolist():
+                self._unlock(i)
         return ok, msg
 
     def check_stale(self, now: float) -> bool:
@@ -299,28 +307,51 @@ class DriverCore:
 
     # -- the step ------------------------------------------------------------------
     def _selection(self, rpm):
-        """Per-valve lead times and plans at this speed (cached per speed and store version)."""
-        key = (rpm, self.store.version)
-        if self._sel_key == key:
-            return self._sel
+        """Per-valve lead times, the plans they belong to, and whether openings may start.
+
+        The plan of a valve's *pending* event is locked when the event becomes
+        pending (the covering plan with the lowest speed at that moment), so a
+        plan that arrives later cannot move an event's start angle into the past;
+        the lock is re-chosen only when its plan stops covering the engine speed
+        (the engine sped up) or the store changed and the valve had no plan.
+        """
         n, dt = self.n, self.dt
-        lead_o = np.full(n, np.nan)
-        lead_c = np.full(n, np.nan)
-        can_open = np.zeros(n, dtype=bool)
-        by_kind = {}
-        for kind in set(self.kinds):
-            po = self.store.covering(kind, 'open', rpm)
-            pc, _ = self.store.for_close(kind, rpm)
-            by_kind[kind] = (po, pc, self.store.can_open(kind, rpm))
-        for i, kind in enumerate(self.kinds):
-            po, pc, ok = by_kind[kind]
-            if po is not None:
-                lead_o[i] = po.lead_open + self._precharge_steps(po) * dt
-            if pc is not None:
-                lead_c[i] = pc.lead_close + self._precharge_steps(pc) * dt
-            can_open[i] = ok
-        self._sel_key, self._sel = key, (lead_o, lead_c, can_open, by_kind)
-        return self._sel
+        ver = self.store.version
+        key = (rpm, ver)
+        if self._kind_key != key:
+            self._kind_ok = {k: self.store.can_open(k, rpm) for k in set(self.kinds)}
+            self._kind_key = key
+        can_open = self._can_open_arr
+        for i, k in enumerate(self.kinds):
+            can_open[i] = self._kind_ok[k]
+        # (re)lock where needed: no lock, or the locked plan no longer covers rpm
+        need = (self._lock_rpm < rpm) | (self._lock_ver < 0)
+        if ver != self._lock_store_ver:          # new plans: fill valves that had none
+            need |= ~np.isfinite(self._lead)
+            self._lock_store_ver = ver
+        if need.any():
+            pend_open = self.scheduler.pending_open
+            for i in np.flatnonzero(need).tolist():
+                kind = self.kinds[i]
+                if pend_open[i]:
+                    pl = self.store.covering(kind, 'open', rpm)
+                    lead = pl.lead_open + self._precharge_steps(pl) * dt if pl is not None else np.nan
+                else:
+                    pl = self.store.for_close(kind, rpm)[0]
+                    lead = pl.lead_close + self._precharge_steps(pl) * dt if pl is not None else np.nan
+                self._lock[i] = pl
+                self._lead[i] = lead
+                self._lock_rpm[i] = pl.engine_speed_rpm if pl is not None else -1.0
+                self._lock_ver[i] = ver
+        lead_o = np.where(self.scheduler.pending_open, self._lead, np.nan)
+        lead_c = np.where(self.scheduler.pending_open, np.nan, self._lead)
+        return lead_o, lead_c, can_open
+
+    def _unlock(self, i):
+        self._lock[i] = None
+        self._lead[i] = np.nan
+        self._lock_rpm[i] = -1.0
+        self._lock_ver[i] = -1
 
     def step(self, m, engine=None, now: float | None = None) -> np.ndarray:
         """Answer one measurement with the voltage of every valve for the next step."""
@@ -362,6 +393,8 @@ class DriverCore:
         if self.scheduler.unwrapped is None:
             self.scheduler.update_crank(crank)
             self.scheduler.resync(at_stop, closed=False)   # valves that start open close first
+            for i in range(n):
+                self._unlock(i)
 
         th_hat, om_hat, d_hat = self.observer.update(th_m, i_m, v_applied, seated, at_stop)
         i_f = i_m if all_ok else np.where(np.isfinite(i_m), i_m, self.observer.current)
@@ -457,7 +490,7 @@ class DriverCore:
         idle = phase == IDLE
 
         # ---- scheduling ------------------------------------------------------------
-        lead_o, lead_c, can_open, by_kind = self._selection(rpm) if rpm > 0 else self._no_sel
+        lead_o, lead_c, can_open = self._selection(rpm) if rpm > 0 else self._no_sel
         if not can_open.all():
             self.counters['no_covering_plan_steps'] += 1
         can = can_open & ~faulted if self.enabled else self._zeros_b
@@ -472,15 +505,19 @@ class DriverCore:
                 self.counters['missed_openings'] += 1
                 why = 'no covering plan' if not can_open[i] else 'not latched or late'
                 self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
+        if dec.missed_open.any():
+            for i in np.flatnonzero(dec.missed_open).tolist():
+                self._unlock(i)
         for i in np.flatnonzero(dec.start_open).tolist():
-            self._begin(i, by_kind[self.kinds[i]][0], True, t, lift_meas[i], i_f[i], engine,
-                        dec.event_deg[i], dec.late_deg[i])
+            self._begin(i, self._lock[i], True, t, lift_meas[i], i_f[i], engine, dec.event_deg[i], dec.late_deg[i])
+            self._unlock(i)
             started.append(i)
         for i in np.flatnonzero(dec.start_close).tolist():
             if dec.late_deg[i] > self.cfg.timing.max_late_deg:
                 self.counters['late_closings'] += 1
-            self._begin(i, by_kind[self.kinds[i]][1], False, t, lift_meas[i], i_f[i], engine,
-                        dec.event_deg[i], dec.late_deg[i])
+            self._begin(i, self._lock[i], False, t, lift_meas[i], i_f[i], engine, dec.event_deg[i],
+                        dec.late_deg[i])
+            self._unlock(i)
             started.append(i)
         # ---- safe close of faulted valves latched open -------------------------------
         if faulted.any():
@@ -493,6 +530,7 @@ class DriverCore:
                 self.log.append(f'{self.names[i]}: safe close')
                 self._begin(i, pc, False, t, lift_meas[i], i_f[i], engine, float('nan'), 0.0, safe=True)
                 self.scheduler.resync(self._onehot(i))
+                self._unlock(i)
                 started.append(i)
         for i in started:
             if phase[i] == TRACK:        # no precharge: sample 0 now

@@ -183,6 +183,7 @@ class DriverNode(Node):
         self.last_step = None
         self._rate_t0, self._rate_n, self.loop_rate = time.monotonic(), 0, 0.0
         self._cb_time_max = 0.0
+        self._cb_time_sum = 0.0
 
         self.pub_cmd = self.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
         self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
@@ -259,7 +260,9 @@ class DriverNode(Node):
         if core.log:
             self._drain_log()
         self._rate_n += 1
-        self._cb_time_max = max(self._cb_time_max, time.perf_counter() - t_cb)
+        dt_cb = time.perf_counter() - t_cb
+        self._cb_time_max = max(self._cb_time_max, dt_cb)
+        self._cb_time_sum += dt_cb
 
     def _publish_cmd(self, state_msg, v):
         cmd = ActuatorCommand()
@@ -445,7 +448,9 @@ class DriverNode(Node):
                     core.store.can_open(k, core._engine.speed_rpm if core._engine else 0.0) for k in set(core.kinds)):
                 st.level, st.message = DiagnosticStatus.WARN, 'no covering plan: valves held closed'
             status = core.status()
+            n_cb = max(int(round(self.loop_rate * dt)), 1)
             vals = {'loop_rate_hz': f'{self.loop_rate:.1f}', 'max_callback_ms': f'{self._cb_time_max * 1e3:.3f}',
+                    'mean_callback_ms': f'{self._cb_time_sum / n_cb * 1e3:.3f}',
                     'faults': summary, 'enabled': str(core.enabled),
                     'planner_available': str(bool(self._planner_was_ready)),
                     'plans': str(status['plans'])}
@@ -455,6 +460,7 @@ class DriverNode(Node):
                 vals[f'valve.{name}'] = f"{','.join(info['faults'])} ({info['position']})"
             st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self._cb_time_max = 0.0
+        self._cb_time_sum = 0.0
         arr.status = [st]
         self.pub_diag.publish(arr)
 

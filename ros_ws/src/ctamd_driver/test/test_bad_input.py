@@ -97,3 +97,34 @@ def test_disable_stops_openings_enable_resumes(actuator):
         core.step(M(k, p), EngineInput((k * 1.8) % 720, 6000.0, 0, k))
         started |= bool((core.phase != 0).any())
     assert started
+
+
+def test_a_plan_arriving_late_does_not_move_a_pending_event_into_the_past(actuator):
+    """The pending event keeps the plan it was armed with; a new (slower, longer-lead) plan
+    is used from the next event on, so the switch never skips an opening."""
+    core = DriverCore(['cyl1_intake_a'])
+    for d in ('open', 'close'):
+        core.add_plan(quintic_plan('intake', d, rpm=6000.0, T=4.5e-3))
+    p = actuator
+    rpm, dt = 3000.0, 50e-6
+    step_deg = 6 * rpm * dt
+    started = []
+    k = 0
+    crank = 0.0
+    while k < 4000 and not started:
+        m = M(k, p)
+        m.theta_m, m.seated = m.theta_m[:1], m.seated[:1]
+        for f in ('current', 'lift', 'voltage', 'at_stop', 'fault', 'last_impact_velocity', 'impact_count'):
+            setattr(m, f, getattr(m, f)[:1])
+        if k == 200:   # the 3000 rpm plan arrives once the opening (at 330°) is armed with the 6000 one
+            for d in ('open', 'close'):
+                core.add_plan(quintic_plan('intake', d, rpm=3000.0, T=11e-3))
+        core.step(m, EngineInput(crank % 720, rpm, 0, k))
+        if core.phase[0] != 0:
+            started.append(core.plan[0].engine_speed_rpm)
+        k += 1
+        crank += step_deg
+    assert started == [6000.0]
+    assert core.counters['missed_openings'] == 0
+    core.step(m, EngineInput(crank % 720, rpm, 0, k))
+    assert core._lock[0] is not None and core._lock[0].engine_speed_rpm == 3000.0   # the next event

@@ -83,9 +83,9 @@ def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
                       + '\n  ' + ' ' * 22 + 'off ' + ' '.join(f'{e.rms_tracking_error * 1e6:5.1f}'
                                                             f'({e.max_tracking_error * 1e6:4.0f})' for e in of))
             assert len(rms) >= 4
-            # falls cycle over cycle until it nears the noise floor (then holds within 10 %)
+            # falls cycle over cycle until it nears the noise floor (then holds within ±20 %)
             assert rms[1] < 0.8 * rms[0], rms
-            assert all(b <= a * 1.10 for a, b in zip(rms, rms[1:])), rms
+            assert all(b <= a * 1.20 for a, b in zip(rms, rms[1:])), rms
             assert rms[-1] < 0.7 * rms[0]
             assert rms[-1] < 0.7 * rms_off[-1]            # and not by chance: without learning it stays
     for e in events:

@@ -50,11 +50,13 @@ def _no_opening_after(core, events, k_fault, dt):
 
 
 def test_overcurrent_deenergises_in_the_same_step(plans_6000):
-    cfg = DriverConfig(supervisor=SupervisorParams(overcurrent_a=50.0))
+    # trip level below the plan's own peak current, so the first opening trips it
+    level = 0.8 * max(float(np.max(np.abs(p.current))) for p in plans_6000)
+    cfg = DriverConfig(supervisor=SupervisorParams(overcurrent_a=level))
     tr = Trace()
     core, sim, events = closed_loop(plans_6000, 2.0, names=NAMES, driver_config=cfg, hook=tr)
     a = tr.arrays()
-    k = _first(np.abs(a['i'][:, V0]) > 50.0)
+    k = _first(np.abs(a['i'][:, V0]) > level)
     assert k is not None
     assert a['faulted'][k, V0] and not a['faulted'][k - 1, V0]
     assert np.all(a['v'][k:, V0] == 0.0)                       # bound: 0 steps

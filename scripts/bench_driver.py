@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""Benchmark of the driver's control step (no DDS in the loop).
+
+    python scripts/bench_driver.py [--valves 16] [--steps 4000]
+
+Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
+EngineSim, the plant's own time excluded), and the node's whole state
+callback (ActuatorState message in → ActuatorCommand published) when rclpy
+and ctamd_interfaces are importable (source scripts/env.sh).  Plans are the
+planner's Nelder–Mead plans at 6000 rpm (cached under .pytest_cache).
+"""
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ('ctamd_model', 'ctamd_sim', 'ctamd_planner', 'ctamd_driver'):
+    sys.path.append(str(ROOT / 'ros_ws' / 'src' / pkg))
+sys.path.append(str(ROOT / 'ros_ws' / 'src' / 'ctamd_driver' / 'test'))
+
+import numpy as np  # noqa: E402
+
+
+def _plans():
+    """Real planner plans at 6000 rpm (solved once, cached like the tests do)."""
+    from conftest import solve_plan
+    from ctamd_model import SuiteParams
+    cache = os.environ.get('CTAMD_DRIVER_PLAN_CACHE', str(ROOT / '.pytest_cache' / 'ctamd_driver_plans'))
+    out = []
+    for d in ('open', 'close'):
+        for k in ('intake', 'exhaust'):
+            p = solve_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=cache)
+            p.valve_kind = k
+            out.append(p)
+    return out
+
+
+def bench_core(n_valves, steps):
+    from ctamd_sim.engine_sim import EngineSim
+    from ctamd_driver.driver_core import DriverCore
+    names = None if n_valves >= 16 else [f'cyl{c}_{k}_a' for c in (1, 3, 4, 2) for k in ('intake', 'exhaust')][:n_valves]
+    cfg = {'sensors.encoder_bits': 14, 'sensors.measure_velocity': False}
+    if names:
+        cfg['valves.names'] = names
+    sim = EngineSim(cfg)
+    core = DriverCore(sim.valve_names, sim.suite)
+    for p in _plans():
+        core.add_plan(p)
+    m = sim.measurement
+    ts = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        v = core.step(m)
+        ts.append(time.perf_counter() - t0)
+        m = sim.step(v)
+    return sim, ts
+
+
+def bench_node(sim_names, steps):
+    import rclpy
+    from ctamd_interfaces.msg import ActuatorState, EngineState
+    from ctamd_sim.engine_sim import EngineSim
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', '199')
+    rclpy.init()
+    from ctamd_driver.driver_node import DriverNode
+    node = DriverNode()
+    sim = EngineSim({'sensors.encoder_bits': 14, 'sensors.measure_velocity': False,
+                     'valves.names': list(sim_names)})
+    ts = []
+    try:
+        node._make_core(list(sim.valve_names))
+        for p in _plans():
+            node.core.add_plan(p)
+        sent = []
+        node.pub_cmd.publish = lambda msg: sent.append(msg)     # capture instead of DDS
+        m = sim.measurement
+        for _ in range(steps):
+            e = EngineState(step=m.step, speed_rpm=m.speed_rpm, crank_angle_deg=m.crank_angle_deg, cycle=m.cycle)
+            node._on_engine(e)
+            s = ActuatorState()
+            s.step = m.step
+            s.header.stamp.sec, s.header.stamp.nanosec = int(m.time), int((m.time % 1) * 1e9)
+            s.valve_names = list(sim.valve_names)
+            s.theta_m, s.omega_m, s.current, s.lift, s.voltage = m.theta_m, m.omega_m, m.current, m.lift, m.voltage
+            s.seated, s.at_stop = m.seated.tolist(), m.at_stop.tolist()
+            s.fault = m.fault.astype(np.uint8).tolist()
+            s.last_impact_velocity = m.last_impact_velocity
+            s.impact_count = m.impact_count.astype(np.uint32).tolist()
+            t0 = time.perf_counter()
+            node._on_state(s)
+            ts.append(time.perf_counter() - t0)
+            m = sim.step(np.asarray(sent[-1].voltage))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return ts
+
+
+def _report(what, ts):
+    ts = np.asarray(ts[200:]) * 1e6
+    print(f'{what}: mean {ts.mean():.0f} µs, median {np.median(ts):.0f} µs, p99 {np.percentile(ts, 99):.0f} µs, '
+          f'max {ts.max():.0f} µs  ({1e6 / ts.mean():.0f} steps/s if it were alone)')
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--valves', type=int, default=16)
+    ap.add_argument('--steps', type=int, default=4000)
+    a = ap.parse_args()
+    sim, ts = bench_core(a.valves, a.steps)
+    _report(f'DriverCore.step, {sim.n_valves} valves', ts)
+    try:
+        import rclpy  # noqa: F401
+        import ctamd_interfaces.msg  # noqa: F401
+    except ImportError:
+        print('node callback: skipped (no rclpy / ctamd_interfaces; source scripts/env.sh)')
+        return
+    _report(f'DriverNode state callback, {sim.n_valves} valves', bench_node(sim.valve_names, a.steps))
+
+
+if __name__ == '__main__':
+    main()
