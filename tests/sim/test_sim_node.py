@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import NodeProcess, node_command, ros_env, spin_until
+from nodeproc import NodeProcess, node_command, ros_env, spin_until
 
 pytest.importorskip('rclpy')
 pytest.importorskip('ctamd_interfaces.msg')

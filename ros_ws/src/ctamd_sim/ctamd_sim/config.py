@@ -37,6 +37,8 @@ SCHEMA: tuple[Key, ...] = (
     Key('model_file', '', "ctamd_model parameter YAML ('' = ctamd_model's config/actuator.yaml)"),
     Key('control_dt', 5.0e-5, 'control step, s (the lock-step period; default 20 kHz)', 1e-7, 1e-2),
     Key('substeps', 4, 'RK4 sub-steps per control step', 1, 256),
+    Key('backend', 'auto', "integrator backend: numpy (reference) | numba (compiled, same algorithm) | "
+        "auto (numba when installed and the torque shapes are sinusoidal)", choices=('auto', 'numpy', 'numba')),
     # valve layout
     Key('valves.cylinders', 4, 'number of cylinders', 1, 16),
     Key('valves.firing_order', [1, 3, 4, 2], 'firing order (cylinder numbers); cylinder i fires at '

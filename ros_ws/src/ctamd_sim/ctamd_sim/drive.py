@@ -36,6 +36,8 @@ OVER_RANGE_TOL = 1e-9
 
 
 class Drive:
+    OVER_RANGE_TOL = OVER_RANGE_TOL
+
     def __init__(self, dp: DriveParams, n: int, pwm: bool = False, pwm_frequency: float = 20e3):
         self.params = dp
         self.n = n
@@ -94,6 +96,7 @@ class Drive:
         """
         s = self.s
         u = np.clip(self.sign * v_cmd, self.lo, self.hi) if self.unipolar else np.clip(v_cmd, self.lo, self.hi)
+        # u: the command in the carried direction's coordinates (for an H-bridge s = +1 unless tripped)
         span = self.hi - self.lo
         d = (u - self.lo) / span
         any_trip = tripped.any()
@@ -101,7 +104,10 @@ class Drive:
             d = np.where(tripped, 0.0, d)
         if self.pwm:
             d = self._pwm_fractions(d, t0, dt, nsub)        # (nsub, n)
-        V = s * (self.lo + d * span)
+        if self.pwm:
+            V = s * (self.lo + d * span)
+        else:   # the clipped command itself (exact), or the off-voltage of a tripped valve
+            V = s * np.where(tripped, self.lo, u) if any_trip else s * u
         if self.single:
             cbus = d * (self.vbus * s)
             cclamp = (1.0 - d) * (self.vclamp * s)

@@ -31,15 +31,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ctamd_model import DriveParams, ParameterError, SuiteParams
+from ctamd_model import ParameterError, SuiteParams
 
 from . import config as _config
 from .crank import Crank
 from .drive import Drive
 from .effects import GasTiming, Sensors
-from .faults import FAULT_CODES, FAULT_NAMES, FAULT_NONE, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FaultState
+from .faults import FAULT_CODES, FAULT_NAMES, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FaultState
 from .faults import FAULT_OVERCURRENT_TRIP, FAULT_SENSOR_DROPOUT
-from .plant import FREE, SEAT, STOP, Plant
+from .plant import SEAT, STOP, Plant
 from .valves import ValveLayout
 
 
@@ -137,6 +137,7 @@ class EngineSim:
                            viscous=cfg['friction.viscous'], coulomb=cfg['friction.coulomb'],
                            coulomb_smoothing=cfg['friction.coulomb_smoothing'],
                            gas_force_peak=cfg['gas.force_peak'], gas_decay=cfg['gas.decay'])
+        self.backend = self._choose_backend(cfg['backend'])
         self.sensors = Sensors(n, cfg['sensors.encoder_bits'], cfg['sensors.current_noise'],
                                cfg['sensors.measure_velocity'], cfg['sensors.seed'])
         self.gas = GasTiming(self.layout.is_exhaust, self.layout.firing_tdc_deg,
@@ -152,6 +153,33 @@ class EngineSim:
                 if nm not in self._names_index:
                     raise ParameterError(f'sim config {key}: unknown valve {nm!r}')
         self.reset()
+
+    def _choose_backend(self, want):
+        from . import _kernel
+        ok = _kernel.available() and self.plant.fast
+        if want == 'numba' and not ok:
+            raise ParameterError('sim config backend: numba requested but ' + (
+                'numba is not installed' if not _kernel.available() else
+                'only the sinusoidal torque shapes are compiled'))
+        if want == 'numpy' or not ok:
+            return 'numpy'
+        pl = self.plant
+        self._kP = np.array([pl.pp, pl.kt, pl.kc2, pl.R, pl.invL, pl.invJ, pl.visc, pl.coul, pl.inv_ws,
+                             pl.gasA, pl.inv_tau])
+        n = self.n_valves
+        self._kev = np.zeros(n, dtype=bool)
+        self._kq = np.zeros(n)
+        self._kw = np.zeros(n)
+        self._kzeros = np.zeros(n)
+        self._kones = np.ones(n)
+        self._kV2 = None
+        from ._kernel import run_substeps    # compile now (or load numba's cache), not at the first step
+        z = np.zeros(1)
+        run_substeps(0, 0, 0.0, 1e-6, z.copy(), z.copy(), z.copy(), np.zeros((0, 1)), np.zeros((0, 1)),
+                     np.zeros((0, 1)), z, np.ones(1), np.full(1, -np.inf), np.ones(1), np.zeros(1, np.int8),
+                     np.zeros(1, bool), np.zeros(1, bool), 1.0, self._kP, -1.0, 1.0, np.zeros(1, bool),
+                     z.copy(), z.copy(), z.copy())
+        return 'numba'
 
     @classmethod
     def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str = 'sim_node') -> 'EngineSim':
@@ -298,9 +326,6 @@ class EngineSim:
         Measurement of step k+1 (also ``self.measurement``).
         """
         drive, plant, f = self.drive, self.plant, self.faults
-        v, nclamp = drive.sanitize(voltage)
-        if nclamp:
-            self.counters['clamped_commands'] += nclamp
         dt, nsub = self.dt, self.substeps
         h = dt / nsub
         t0 = self.step_index * dt
@@ -310,23 +335,27 @@ class EngineSim:
         tripped, oc = f.tripped, f.open_circuit
         any_oc = bool(oc.any())
         cond = (~oc).astype(float) if any_oc else None
-        V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
         pwm = drive.pwm
         limit = drive.current_limit
-        for j in range(nsub):
-            if pwm:
-                plant.substep(t0 + j * h, h, V[j], cb[j], None if cc is None else cc[j], sig, cond)
-            else:
-                plant.substep(t0 + j * h, h, V, cb, cc, sig, cond)
-            absI = np.abs(plant.I)
-            if absI.max() > limit:
-                new = (absI > limit) & ~f.tripped & ~oc
-                if new.any():
-                    self.counters['overcurrent_trips'] += int(np.count_nonzero(new))
-                    f.masks[FAULT_OVERCURRENT_TRIP] |= new
-                    drive.trip(new, plant.I)
-                    tripped = f.tripped
-                    V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
+        if self.backend == 'numba' and not pwm:
+            V = self._step_compiled_zoh(voltage, oc, cond, t0, h, nsub, limit)
+        elif self.backend == 'numba':
+            v, nclamp = drive.sanitize(voltage)
+            self.counters['clamped_commands'] += nclamp
+            V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
+            V = self._step_compiled(v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit)
+        else:
+            v, nclamp = drive.sanitize(voltage)
+            self.counters['clamped_commands'] += nclamp
+            V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
+            for j in range(nsub):
+                if pwm:
+                    plant.substep(t0 + j * h, h, V[j], cb[j], None if cc is None else cc[j], sig, cond)
+                else:
+                    plant.substep(t0 + j * h, h, V, cb, cc, sig, cond)
+                new = self._trip_check(limit, oc)
+                if new is not None:
+                    V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, dt, nsub)
         self._applied = V.mean(axis=0) if pwm else V
         self.crank.step(dt)
         self.step_index += 1
@@ -345,6 +374,101 @@ class EngineSim:
         self._armed_stop |= x < 1.0 - band
         self._measurement = self._measure()
         return self._measurement
+
+    def _trip_check(self, limit, oc):
+        """Over-current: trip (de-energise) every valve above the limit; returns the new mask or None."""
+        absI = np.abs(self.plant.I)
+        if absI.max() <= limit:
+            return None
+        f = self.faults
+        new = (absI > limit) & ~f.tripped & ~oc
+        if not new.any():
+            return None
+        self.counters['overcurrent_trips'] += int(np.count_nonzero(new))
+        f.masks[FAULT_OVERCURRENT_TRIP] |= new
+        self.drive.trip(new, self.plant.I)
+        return new
+
+    def _step_compiled_zoh(self, voltage, oc, cond, t0, h, nsub, limit):
+        """numba backend, averaged voltage: drive and sub-steps compiled, events/trips in Python."""
+        from ._kernel import STATUS_DONE, STATUS_EVENTS, drive_zoh, run_substeps
+        plant, drive, f = self.plant, self.drive, self.faults
+        n = self.n_valves
+        v = np.ascontiguousarray(voltage, dtype=np.float64)
+        if v.shape != (n,):
+            raise ValueError(f'voltage must have shape ({n},), got {v.shape}')
+        if self._kV2 is None or self._kV2.shape[0] != nsub:
+            self._kV2, self._kcb2, self._kcc2 = np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n))
+            self._ksig = np.empty(n)
+        V2, cb2, cc2, sig_a = self._kV2, self._kcb2, self._kcc2, self._ksig
+        dargs = (drive.s, f.tripped, oc, drive.sign, drive.lo, drive.hi, drive.single, drive.unipolar,
+                 drive.vbus, drive.vclamp, drive.OVER_RANGE_TOL * drive.vbus, V2, cb2, cc2, sig_a)
+        nclamp = drive_zoh(v, *dargs)
+        if nclamp:
+            self.counters['clamped_commands'] += nclamp
+            drive.clamped_total += nclamp
+        cond_a = self._kones if cond is None else cond
+        ev, q, w = self._kev, self._kq, self._kw
+        sig = sig_a if (drive.unipolar or f.tripped.any()) else None
+        j = 0
+        while j < nsub:
+            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
+                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
+                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
+                                     plant.e_clamp)
+            if status == STATUS_DONE:
+                break
+            if status == STATUS_EVENTS:
+                t = t0 + j * h
+                for i in np.flatnonzero(ev).tolist():
+                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
+                    plant.e_ohmic[i] += plant.R * w[i]
+                    plant.e_bus[i] += cb2[j, i] * q[i]
+                    plant.e_clamp[i] += cc2[j, i] * q[i]
+            if self._trip_check(limit, oc) is not None:
+                V2, cb2, cc2, sig_a = (np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n)),
+                                       np.empty(n))
+                drive_zoh(v, *dargs[:11], V2, cb2, cc2, sig_a)
+                sig = sig_a
+            j += 1
+        return V2[0].copy()
+
+    def _step_compiled(self, v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit):
+        """The numba backend's sub-step loop; events and trips go back through Python."""
+        from ._kernel import STATUS_DONE, STATUS_EVENTS, run_substeps
+        plant, drive, f = self.plant, self.drive, self.faults
+        n = self.n_valves
+
+        def rows(a, fill):
+            out = np.empty((nsub, n))
+            out[:] = fill if a is None else a
+            return out
+
+        V2, cb2, cc2 = rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0)
+        sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
+        cond_a = self._kones if cond is None else cond
+        ev, q, w = self._kev, self._kq, self._kw
+        j = 0
+        while j < nsub:
+            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
+                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
+                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
+                                     plant.e_clamp)
+            if status == STATUS_DONE:
+                break
+            if status == STATUS_EVENTS:
+                t = t0 + j * h
+                for i in np.flatnonzero(ev).tolist():
+                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
+                    plant.e_ohmic[i] += plant.R * w[i]
+                    plant.e_bus[i] += cb2[j, i] * q[i]
+                    plant.e_clamp[i] += cc2[j, i] * q[i]
+            if self._trip_check(limit, oc) is not None:
+                V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, self.dt, nsub)
+                V2, cb2, cc2 = rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0)
+                sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
+            j += 1
+        return V
 
     def run(self, voltages) -> list:
         """Step through a (steps, n_valves) voltage array; returns the Measurements."""

@@ -260,3 +260,19 @@ def test_h_bridge_energy_balance_without_impacts():
     e, pl = sim.energy, sim.plant
     rhs = e.ohmic + (pl.mechanical_energy() - E0) + pl.magnetic_energy()
     assert e.supply[0] == pytest.approx(rhs[0], abs=1e-9, rel=1e-7)
+
+
+def test_backends_agree():
+    """numpy (reference) and numba (compiled) run the same algorithm: a driven profile with
+    releases, current blocking, landings and bounces agrees to rounding."""
+    from ctamd_sim import _kernel
+    if not _kernel.available():
+        pytest.skip('numba not installed')
+    v = driven_profile()
+    th1, om1, I1, s1 = run_profile({'backend': 'numpy'}, v)
+    th2, om2, I2, s2 = run_profile({'backend': 'numba'}, v)
+    assert s1.backend == 'numpy' and s2.backend == 'numba'
+    assert np.max(np.abs(th1 - th2)) < 1e-11 and np.max(np.abs(I1 - I2)) < 1e-9
+    assert [e.contact for e in s1.impacts] == [e.contact for e in s2.impacts]
+    np.testing.assert_allclose([e.velocity for e in s1.impacts], [e.velocity for e in s2.impacts], rtol=1e-9)
+    np.testing.assert_allclose(s1.energy.ohmic, s2.energy.ohmic, rtol=1e-9)

@@ -1,0 +1,173 @@
+"""Optional compiled (numba) twin of Plant's vectorised sub-step, for speed.
+
+numpy is the reference backend.  With 16 valves the numpy path is bound by
+per-call overhead (≈100 ufunc calls per RK4 sub-step, ~0.5–1 µs each, ~300 µs
+per control step), far from a 10× real-time target at 20 kHz.  This kernel
+runs the same algorithm — the same RK4 stages, the same event flags — as one
+compiled loop over sub-steps and valves.  Valves with an event in a sub-step
+are left at that sub-step's start and handed back to Plant's scalar event
+integrator (Python), exactly as the numpy path does, so both backends share
+the event logic; values agree to rounding (libm vs numpy sin/cos).
+
+Only the default sinusoidal torque shapes are compiled; a table shape falls
+back to numpy.  ``available()`` is False when numba is not installed.
+"""
+from __future__ import annotations
+
+import math
+
+try:
+    import numba
+    from numba import njit
+except ImportError:   # optional dependency
+    numba = None
+
+STATUS_DONE, STATUS_EVENTS, STATUS_CHECK_TRIP = 0, 1, 2
+
+
+def available() -> bool:
+    return numba is not None
+
+
+if numba is not None:
+
+    @njit(cache=True, inline='always')
+    def _f(th, om, I, V, t, sg, cd, g0, P):
+        pp, kt, kc2, R, invL, invJ, visc, coul, inv_ws, gasA, inv_tau = (
+            P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10])
+        x = pp * th
+        s = math.sin(x)
+        k = kt * s
+        tq = kc2 * s * math.cos(x) + k * I
+        if visc != 0.0:
+            tq = tq - visc * om
+        if coul != 0.0:
+            tq = tq - coul * math.tanh(om * inv_ws)
+        if g0 != -math.inf:
+            tq = tq - gasA * math.exp((g0 - t) * inv_tau)
+        di = (V - R * I - k * om) * invL
+        if sg != 0.0 and I == 0.0 and sg * di < 0.0:
+            di = 0.0
+        if cd == 0.0:
+            di = 0.0
+        return tq * invJ, di
+
+    @njit(cache=True)
+    def run_substeps(j0, nsub, t0, h, th, om, I, V, cb, cc, sig, cond, gas_t0, free, latched, stuck,
+                     tripped, limit, P, seat, stop, ev, e_ohmic, e_bus, e_clamp):
+        """Integrate sub-steps j0.. of one control step in place.
+
+        V, cb, cc: (nsub, n) arrays (rows may repeat for a zero-order hold).
+        Returns (j, status): STATUS_DONE when every sub-step is done; otherwise
+        sub-step j is done for every valve except those with ev[i] = True (left
+        at the sub-step's start for the scalar event integrator), and the
+        caller must resolve them (STATUS_EVENTS) and/or run the over-current
+        check (STATUS_CHECK_TRIP) before calling again from j + 1.
+        """
+        n = th.shape[0]
+        R = P[3]
+        for j in range(j0, nsub):
+            t = t0 + j * h
+            hh = 0.5 * h
+            h6 = h / 6.0
+            any_ev = False
+            trip = False
+            for i in range(n):
+                ev[i] = False
+                Vi = V[j, i]
+                sg = sig[i]
+                cd = cond[i]
+                g0 = gas_t0[i]
+                fr = free[i]
+                th0, om0, I0 = th[i], om[i], I[i]
+                a1, d1 = _f(th0, om0, I0, Vi, t, sg, cd, g0, P)
+                a1r = a1
+                a1 = a1 * fr
+                om2 = om0 + hh * a1
+                I2 = I0 + hh * d1
+                a2, d2 = _f(th0 + hh * om0, om2, I2, Vi, t + hh, sg, cd, g0, P)
+                a2 = a2 * fr
+                om3 = om0 + hh * a2
+                I3 = I0 + hh * d2
+                a3, d3 = _f(th0 + hh * om2, om3, I3, Vi, t + hh, sg, cd, g0, P)
+                a3 = a3 * fr
+                om4 = om0 + h * a3
+                I4 = I0 + h * d3
+                a4, d4 = _f(th0 + h * om3, om4, I4, Vi, t + h, sg, cd, g0, P)
+                a4 = a4 * fr
+                thn = th0 + h6 * (om0 + 2.0 * (om2 + om3) + om4)
+                omn = om0 + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+                In = I0 + h6 * (d1 + 2.0 * (d2 + d3) + d4)
+                q = h6 * (I0 + 2.0 * (I2 + I3) + I4)
+                w = h6 * (I0 * I0 + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
+                e = thn < seat or thn > stop
+                if sg != 0.0 and sg * In < 0.0:
+                    e = True
+                    In = 0.0
+                lat = latched[i]
+                if lat != 0 and not stuck[i]:
+                    if a1r * lat < 0.0:
+                        e = True
+                    else:
+                        ae, _ = _f(thn, omn, In, Vi, t + h, sg, cd, g0, P)
+                        if ae * lat < 0.0:
+                            e = True
+                if e:
+                    ev[i] = True
+                    any_ev = True
+                    continue
+                th[i], om[i], I[i] = thn, omn, In
+                e_ohmic[i] += R * w
+                e_bus[i] += cb[j, i] * q
+                e_clamp[i] += cc[j, i] * q
+                if abs(In) > limit and not tripped[i] and cd != 0.0:
+                    trip = True
+            if any_ev:
+                return j, STATUS_EVENTS
+            if trip:
+                return j, STATUS_CHECK_TRIP
+        return nsub, STATUS_DONE
+
+    @njit(cache=True)
+    def drive_zoh(v_cmd, s, tripped, oc, sign, lo, hi, single, unipolar, vbus, vclamp, tol, V2, cb2, cc2, sig):
+        """Compiled twin of Drive.sanitize + Drive.outputs (averaged voltage, zero-order hold).
+
+        Fills V2, cb2, cc2 (rows = sub-steps) and sig; returns the number of
+        entries that were NaN, ±inf or over range."""
+        n = v_cmd.shape[0]
+        nsub = V2.shape[0]
+        span = hi - lo
+        count = 0
+        for i in range(n):
+            u = sign * v_cmd[i]
+            if not math.isfinite(u) or u > hi + tol or u < lo - tol:
+                count += 1
+                if math.isnan(u):
+                    u = 0.0
+            u = min(max(u, lo), hi)      # the clean command, in carried-direction coordinates
+            if not unipolar:
+                u = sign * u             # H-bridge: sign = +1, plain volts
+            d = (u - lo) / span
+            si = s[i]
+            if tripped[i]:
+                d = 0.0
+                Vi = si * lo
+            else:
+                Vi = si * u
+            if single:
+                cbi = d * (vbus * si)
+                cci = (1.0 - d) * (vclamp * si)
+            else:
+                cbi = Vi
+                cci = 0.0
+            if oc[i]:
+                Vi = 0.0
+            if unipolar or tripped[i]:
+                sig[i] = si
+            else:
+                sig[i] = 0.0
+            for j in range(nsub):
+                V2[j, i] = Vi
+                cb2[j, i] = cbi
+                cc2[j, i] = cci
+        return count

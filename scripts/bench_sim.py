@@ -1,0 +1,184 @@
+#!/usr/bin/env python3
+"""Benchmark ctamd_sim: lock-step steps/s over ROS (1 and 16 valves) and the
+in-process real-time factor (16 valves, 20 kHz, RK4 sub-steps).
+
+    source scripts/env.sh
+    python scripts/bench_sim.py                  # everything, 3 repeats, medians
+    python scripts/bench_sim.py --only inproc    # no ROS needed
+    python scripts/bench_sim.py --repeats 5 --seconds 5 --json out.json
+
+Lock-step over ROS: the sim runs as a subprocess (installed sim_node, else
+``python -m ctamd_sim.sim_node``) in a free ROS domain on localhost; a minimal
+driver node in this process answers each ActuatorState k with the command of
+step k at once (preallocated message, a fixed voltage).  Steps/s = steps
+advanced in a wall window after a warm-up.  Reported with the sim's and the
+driver's CPU share, so it is visible which side bounds the loop.
+
+In-process: EngineSim.step on a profile that keeps valves moving (each valve
+pulled off its contact once per simulated 20 ms), wall and CPU time; the
+real-time factor is simulated seconds per wall second.  On a shared machine
+wall time includes waiting for a core: CPU time is the cleaner figure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+for pkg in ('ctamd_sim', 'ctamd_model'):
+    p = str(REPO / 'ros_ws' / 'src' / pkg)
+    if p not in sys.path:
+        sys.path.append(p)
+sys.path.insert(0, str(REPO / 'tests' / 'sim'))
+
+import numpy as np  # noqa: E402
+
+
+def moving_profile(sim, k):
+    """Pull every valve off its contact once per 400 steps (staggered), otherwise float."""
+    n = sim.n_valves
+    s = sim.drive_params.current_sign
+    v = np.full(n, -s * sim.drive_params.bus_voltage)     # one-sign: demagnetise/float; H-bridge: brake
+    phase = (k + 25 * np.arange(n)) % 400
+    v[phase < 8] = s * sim.drive_params.bus_voltage
+    return v
+
+
+def bench_inproc(n_steps, repeats, cfg):
+    from ctamd_sim import EngineSim
+    out = []
+    EngineSim(cfg).step(np.zeros(16))      # compile / load the numba cache outside the timing
+    for _ in range(repeats):
+        sim = EngineSim(cfg)
+        volts = [moving_profile(sim, k) for k in range(n_steps)]
+        w0, c0 = time.perf_counter(), time.process_time()
+        for v in volts:
+            sim.step(v)
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        out.append(dict(wall_us_per_step=w / n_steps * 1e6, cpu_us_per_step=c / n_steps * 1e6,
+                        rtf_wall=n_steps * sim.dt / w, rtf_cpu=n_steps * sim.dt / c,
+                        impacts=sim.impact_total))
+    return out
+
+
+def bench_ros(n_valves, seconds, repeats, substeps, backend='auto'):
+    import rclpy
+    import yaml
+    from nodeproc import NodeProcess, node_command, ros_env, unique_domain_id
+    from ctamd_interfaces.msg import ActuatorCommand, ActuatorState
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ctamd_sim.sim_node import LOCKSTEP_QOS
+
+    results = []
+    for rep in range(repeats):
+        domain = unique_domain_id()
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        params = {'substeps': substeps, 'watchdog_timeout': 30.0, 'backend': backend}
+        if n_valves == 1:
+            params['valves'] = {'names': ['cyl1_intake_a']}
+        tmp = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_sim_{os.getpid()}_{n_valves}_{rep}'
+        tmp.mkdir(parents=True, exist_ok=True)
+        pf = tmp / 'params.yaml'
+        pf.write_text(yaml.safe_dump({'sim_node': {'ros__parameters': params}}))
+        proc = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), ros_env(domain),
+                           tmp / 'sim.log', ['--params-file', str(pf)]).start()
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        node = rclpy.create_node('bench_driver', context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        cmd = ActuatorCommand()
+        cmd.voltage = [0.0] * n_valves
+        pub = node.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
+        last = [-1]
+
+        def on_state(msg):
+            cmd.step = msg.step
+            pub.publish(cmd)
+            last[0] = msg.step
+
+        node.create_subscription(ActuatorState, 'actuator/state', on_state, LOCKSTEP_QOS)
+        try:
+            deadline = time.monotonic() + 90
+            while last[0] < 200 and time.monotonic() < deadline and proc.alive():
+                ex.spin_once(timeout_sec=0.1)
+            if last[0] < 200:
+                raise RuntimeError(f'sim did not start lock-step: {proc.log()[-2000:]}')
+            k0, w0, c0 = last[0], time.perf_counter(), time.process_time()
+            sim_cpu0 = _proc_cpu(proc.proc.pid)
+            t_end = w0 + seconds
+            while time.perf_counter() < t_end:
+                ex.spin_once(timeout_sec=0.1)
+            k1, w1, c1 = last[0], time.perf_counter(), time.process_time()
+            sim_cpu1 = _proc_cpu(proc.proc.pid)
+            rate = (k1 - k0) / (w1 - w0)
+            results.append(dict(steps_per_s=rate, driver_cpu_share=(c1 - c0) / (w1 - w0),
+                                sim_cpu_share=(sim_cpu1 - sim_cpu0) / (w1 - w0)))
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+            proc.stop()
+    return results
+
+
+def _proc_cpu(pid):
+    """CPU seconds (user+sys) of a process, from /proc."""
+    try:
+        f = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return float('nan')
+
+
+def median_of(rows, key):
+    return statistics.median(r[key] for r in rows)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--only', choices=('ros', 'inproc'), help='run one part only')
+    ap.add_argument('--repeats', type=int, default=3)
+    ap.add_argument('--seconds', type=float, default=4.0, help='wall window per ROS measurement')
+    ap.add_argument('--steps', type=int, default=4000, help='in-process steps per repeat')
+    ap.add_argument('--substeps', type=int, default=4)
+    ap.add_argument('--backend', default='both', choices=('numpy', 'numba', 'both'),
+                    help="integrator backend(s) to measure ('both' skips numba when it is not installed)")
+    ap.add_argument('--json', help='also write the results here')
+    a = ap.parse_args(argv)
+    res = {'load_average': os.getloadavg(), 'cpus': os.cpu_count(), 'substeps': a.substeps}
+    print(f'load average {res["load_average"][0]:.2f} on {res["cpus"]} cores; RK4 sub-steps {a.substeps}')
+    from ctamd_sim import _kernel
+    backends = [b for b in (('numpy', 'numba') if a.backend == 'both' else (a.backend,))
+                if b != 'numba' or _kernel.available()]
+    print('numba', 'available' if _kernel.available() else 'not installed (numpy backend only)')
+    for be in backends if a.only in (None, 'inproc') else ():
+        rows = bench_inproc(a.steps, a.repeats, {'substeps': a.substeps, 'backend': be})
+        res[f'inproc_{be}_16'] = rows
+        print(f'in-process ({be:5s}), 16 valves, dt 50 µs (20 kHz), {a.substeps} sub-steps: '
+              f'{median_of(rows, "wall_us_per_step"):.0f} µs/step wall '
+              f'({median_of(rows, "cpu_us_per_step"):.0f} µs CPU) -> real-time factor '
+              f'{median_of(rows, "rtf_wall"):.3f} wall, {median_of(rows, "rtf_cpu"):.3f} CPU '
+              f'(median of {a.repeats}; target >= 10)')
+    if a.only in (None, 'ros'):
+        for be, n in ((be, n) for be in backends for n in (1, 16)):
+            rows = bench_ros(n, a.seconds, a.repeats, a.substeps, be)
+            res[f'ros_{be}_{n}'] = rows
+            print(f'lock-step over ROS ({be:5s}), {n:2d} valve(s): '
+                  f'{median_of(rows, "steps_per_s"):.0f} steps/s '
+                  f'(median of {a.repeats}: {", ".join(f"{r["steps_per_s"]:.0f}" for r in rows)}); '
+                  f'CPU share sim {median_of(rows, "sim_cpu_share"):.2f}, '
+                  f'driver {median_of(rows, "driver_cpu_share"):.2f} (target >= 1000 with 16)')
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
