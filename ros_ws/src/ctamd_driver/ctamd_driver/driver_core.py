@@ -130,7 +130,9 @@ class DriverCore:
         self.learning = bool(config.learning)
         self.supervisor = Supervisor(n, config.supervisor, self.drive.current_limit)
         self.recorder = EventRecorder(self.names, self.kinds, self.p.R, self.p.full_lift,
-                                      single_switch=self.drive.topology == 'single_switch')
+                                      single_switch=self.drive.topology == 'single_switch',
+                                      bus_voltage=self.drive.bus_voltage, clamp_voltage=self.drive.clamp_voltage,
+                                      current_sign=self.drive.current_sign)
         self.enabled = bool(config.start_enabled)
         self.is_exhaust = np.array([k == 'exhaust' for k in self.kinds])
         # per-valve transition state

@@ -12,10 +12,11 @@ contact) the recorder measures, from the driver's measurements only:
   |velocity| in the step the valve latched;
 - ``ohmic_loss``: ∫R·I² dt of the measured current (trapezoid, R of the
   driver's model), next to the plan's own ∫R·I² dt;
-- ``supply_energy``: ∫V·I dt of the applied voltage and measured current —
-  for the single-switch drive only the parts with V·I > 0 (the clamp's energy is
-  not returned to the bus), otherwise the signed integral (regeneration
-  returns energy);
+- ``supply_energy``: the energy drawn from the bus.  H-bridge and asymmetric
+  half-bridge regenerate: ∫V·I dt (signed).  The single low-side switch
+  applies s·V_bus (on) or −s·V_clamp (off, the clamp) in the current's sense s,
+  so an average voltage V is a duty d = (s·V + V_clamp)/(V_bus + V_clamp) and
+  the bus gives ∫ d·V_bus·|I| dt — nothing comes back, the clamp burns the rest;
 - ``max_tracking_error``: max |reference lift − measured lift| (and the rms).
 """
 from __future__ import annotations
@@ -79,11 +80,13 @@ class EventMetrics:
 class EventRecorder:
     """Vectorised accumulators over valves; one open event per valve at a time."""
 
-    def __init__(self, names, kinds, R: float, full_lift: float, single_switch: bool = False):
+    def __init__(self, names, kinds, R: float, full_lift: float, single_switch: bool = False,
+                 bus_voltage: float = 24.0, clamp_voltage: float = 24.0, current_sign: int = -1):
         self.names, self.kinds = list(names), list(kinds)
         n = self.n = len(self.names)
         self.R, self.full_lift = float(R), float(full_lift)
         self.single_switch = bool(single_switch)
+        self.vbus, self.vclamp, self.sign = float(bus_voltage), float(clamp_voltage), int(current_sign)
         self.active = np.zeros(n, dtype=bool)
         self.opening = np.zeros(n, dtype=bool)
         self.ohmic = np.zeros(n)
@@ -125,9 +128,11 @@ class EventRecorder:
         t0 = self.prev_t[idx]
         h = t - t0
         self.ohmic[idx] += h * self.R * 0.5 * (i1 * i1 + i0 * i0)
-        pw = applied_voltage[idx] * 0.5 * (i1 + i0)
         if self.single_switch:
-            pw = np.maximum(pw, 0.0)
+            d = np.clip((self.sign * applied_voltage[idx] + self.vclamp) / (self.vbus + self.vclamp), 0.0, 1.0)
+            pw = d * self.vbus * 0.5 * (np.abs(i1) + np.abs(i0))
+        else:
+            pw = applied_voltage[idx] * 0.5 * (i1 + i0)
         self.supply[idx] += h * pw
         err = lift_ref[idx] - y1
         self.max_err[idx] = np.maximum(self.max_err[idx], np.abs(err))

@@ -125,11 +125,13 @@ DISTURBED = {'friction.viscous': 1e-4, 'friction.coulomb': 0.02, 'mismatch.Kc': 
 
 
 def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, hook=None, measure_hook=None,
-                steps=None):
+                steps=None, suite=None, settle=False):
     """Run EngineSim + DriverCore in-process; returns (core, sim, events).
 
     hook(k, core, sim, measurement, voltage) -> voltage may inspect or alter each step;
     measure_hook(k, core, sim, measurement) -> measurement may alter what the driver sees.
+    suite: the driver's model (default: the sim's nominal one); settle: after the run, keep
+    stepping (no new transitions) until every valve is at rest, so no event is cut off.
     """
     pytest.importorskip('ctamd_sim.engine_sim')
     from ctamd_sim.engine_sim import EngineSim
@@ -139,7 +141,7 @@ def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, 
     if names:
         sc['valves.names'] = list(names)
     sim = EngineSim(sc)
-    core = DriverCore(sim.valve_names, sim.suite, driver_config or DriverConfig())
+    core = DriverCore(sim.valve_names, suite or sim.suite, driver_config or DriverConfig())
     for p in plans:
         core.add_plan(p.__class__.from_arrays(p.valve_kind, p.direction, p.engine_speed_rpm, p.time, p.theta_m,
                                               p.omega_m, p.alpha_m, p.lift, p.current, p.voltage, method=p.method,
@@ -157,6 +159,14 @@ def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, 
             v = hook(k, core, sim, m, v)
         m = sim.step(v)
         events += core.pop_events()
+    if settle:
+        core.set_enabled(False)
+        for _ in range(2000):
+            if not (core.phase != 0).any() and np.all(np.asarray(m.seated)):
+                break
+            v = core.step(m)
+            m = sim.step(v)
+            events += core.pop_events()
     return core, sim, events
 
 

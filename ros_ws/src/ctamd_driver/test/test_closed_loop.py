@@ -90,3 +90,39 @@ def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
             assert rms[-1] < 0.7 * rms_off[-1]            # and not by chance: without learning it stays
     for e in events:
         assert e.within_limits, e
+
+
+@pytest.mark.parametrize('topology', ['single_switch', 'asymmetric_half_bridge'])
+def test_one_sign_drives(plan_cache, topology, capsys):
+    """One-sign topologies: the driver never asks for the other current sign, the limits hold, and the
+    per-event supply energy (topology-aware) matches the sim's own bus energy."""
+    pytest.importorskip('ctamd_planner.optimiser')
+    from ctamd_model import DriveParams, SuiteParams
+    from conftest import solve_plan
+    suite = SuiteParams(drive=DriveParams(topology=topology))
+    plans = []
+    for d in ('open', 'close'):
+        for kind in ('intake', 'exhaust'):
+            p = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
+            p.valve_kind = kind
+            plans.append(p)
+    names = ['cyl1_intake_a', 'cyl1_exhaust_a']
+    refs = []
+
+    def hook(k, core, sim, m, v):
+        refs.append(core.state['reference_current'].copy() if core.state else np.zeros(2))
+        return v
+    core, sim, events = closed_loop(plans, 2.6, sim_config={'drive.topology': topology}, names=names,
+                                    driver_config=DriverConfig(), hook=hook, suite=suite, settle=True)
+    with capsys.disabled():
+        print_events(f'{topology}, nominal, 6000 rpm', events)
+    assert np.max(np.array(refs)) <= 0.0                     # I* never of the wrong sign
+    for e in events:
+        assert e.completed and e.within_limits, e
+        assert abs(e.ohmic_ratio - 1.0) <= 0.05
+    bus = float(np.sum(sim.energy.supply))
+    ours = sum(e.supply_energy for e in events)
+    with capsys.disabled():
+        print(f'  supply energy: events {ours:.3f} J, sim bus {bus:.3f} J; sim clamp {np.sum(sim.energy.clamp):.3f} J, '
+              f'ohmic {sum(e.ohmic_loss for e in events):.3f} J')
+    assert ours == pytest.approx(bus, rel=0.05)

@@ -37,11 +37,17 @@ def test_recorder_matches_batch_metrics(direction):
 
 def test_fallback_landing_velocity_and_failed_event():
     p = ActuatorParams()
-    rec = EventRecorder(['cyl1_intake_a'], ['intake'], p.R, p.full_lift, single_switch=True)
-    rec.start(0, 0.0, 0.0, 0.0, True, t_5_95_limit=3.5e-3, landing_velocity_limit=0.3)
-    rec.update(1e-4, np.array([1e-3]), np.array([1e-3]), np.array([-10.0]), np.array([5.0]),
-               np.array([np.nan]))      # V·I < 0: the clamp's energy, not counted for a single switch
-    m = rec.finish(0, 1e-4, completed=False, fallback_landing_velocity=-0.4)
+    rec = EventRecorder(['cyl1_intake_a'], ['intake'], p.R, p.full_lift, single_switch=True,
+                        bus_voltage=24.0, clamp_voltage=24.0, current_sign=-1)
+    rec.start(0, 0.0, 0.0, -10.0, True, t_5_95_limit=3.5e-3, landing_velocity_limit=0.3)
+    # V = +24 V with I < 0 is the switch off (all clamp): nothing from the bus
+    rec.update(1e-4, np.array([1e-3]), np.array([1e-3]), np.array([-10.0]), np.array([24.0]),
+               np.array([np.nan]))
+    assert rec.supply[0] == 0.0
+    # V = 0 is 50 % duty: the bus gives 0.5·24 V·10 A for 0.1 ms
+    rec.update(2e-4, np.array([1e-3]), np.array([1e-3]), np.array([-10.0]), np.array([0.0]),
+               np.array([np.nan]))
+    m = rec.finish(0, 2e-4, completed=False, fallback_landing_velocity=-0.4)
     assert m.landing_velocity == 0.4 and not m.landing_ok and not m.within_limits
-    assert m.supply_energy == 0.0
+    assert m.supply_energy == pytest.approx(0.5 * 24.0 * 10.0 * 1e-4)
     assert np.isnan(m.t_5_95) and not m.t_5_95_ok
