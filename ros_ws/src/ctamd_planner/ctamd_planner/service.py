@@ -476,7 +476,7 @@ class PlannerService:
             name, v = prof.worst() if prof is not None else ('stall', math.inf)
             e.limit = name
             e.message = (f'Nelder–Mead found no feasible plan in {r.evaluations} evaluations '
-                         f'(best exceeds {name} by {100 * v:.1f} %)')
+                         f'(best exceeds {name} by {100 * v:.2g} %)')
         self.log(f'nelder_mead {prob.direction} @ {prob.rpm:g} rpm: {"ok" if ok else "FAILED"} {loss:.4g} J, '
                  f'{r.evaluations} evaluations, {r.wall_time:.1f} s (warm start from {src})')
         if ok:
@@ -502,13 +502,17 @@ class PlannerService:
             self.log(f'reference @ {prob.rpm:g} rpm: {err}')
             return None
         ok = r.success and profile_ok(prob, r.profile)
-        e = Entry(prob.rpm, 'reference', 'ok' if ok else 'infeasible', r.current, None, float(r.profile.loss),
+        nm_ok = nm is not None and nm.status == 'ok'
+        status = 'ok' if ok else ('solver_failed' if nm_ok else 'infeasible')
+        e = Entry(prob.rpm, 'reference', status, r.current, None, float(r.profile.loss),
                   int(r.evaluations), float(r.wall_time), 0)
         if not ok:
             name, v = r.profile.worst()
             e.limit = name
-            e.message = f'the reference optimum found no feasible plan (best exceeds {name} by {100 * v:.1f} %)'
-        self.log(f'reference {prob.direction} @ {prob.rpm:g} rpm: {"ok" if ok else "infeasible"} '
+            e.message = f'the reference optimum found no feasible plan (best exceeds {name} by {100 * v:.2g} %)'
+            if nm_ok:   # the problem is feasible: the reference solver failed, not the problem
+                e.message += f'; Nelder–Mead\'s plan is feasible ({nm.loss:.4g} J)'
+        self.log(f'reference {prob.direction} @ {prob.rpm:g} rpm: {status} '
                  f'{r.profile.loss:.4g} J, {r.evaluations} evaluations, {r.wall_time:.1f} s')
         self.cache.put(prob, 'reference', e)
         return e
@@ -544,6 +548,8 @@ class PlannerService:
             if plan is None:
                 raise SolverFailed('the reference plan failed verification on the requested problem')
             return Solved(plan, 'reference', False)
+        if ref.status == 'solver_failed':
+            raise SolverFailed(ref.message)
         limit, msg = self._diagnose(job, nm, ref, guard)
         ref.limit, ref.message = limit, msg
         self.cache.put(prob, 'reference', ref)
@@ -557,7 +563,7 @@ class PlannerService:
         prof = g.evaluate(best.current) if best.current is not None else None
         worst, v = prof.worst() if prof is not None else ('stall', math.inf)
         how = 'the reference optimum' if best is ref else 'Nelder–Mead'
-        miss = 'the valve stalls before the far hump' if worst == 'stall' else f'exceeds {worst} by {100 * v:.1f} %'
+        miss = 'the valve stalls before the far hump' if worst == 'stall' else f'exceeds {worst} by {100 * v:.2g} %'
         checked = '' if ref is not None else (' (not confirmed by the reference optimum)'
                                               if self.cfg.confirm_with_reference else '')
         if job.tightened:
@@ -585,7 +591,7 @@ class PlannerService:
                 active.append(f'bus_voltage ({prob.suite.drive.bus_voltage:g} V)')
         what = {'t_5_95': f'5-95 % time ({prob.t_5_95_limit * 1e3:.3g} ms allowed)',
                 'total_time': f'whole-transition time ({prob.total_time_limit * 1e3:.3g} ms allowed)'}.get(worst, worst)
-        return worst, (f'no plan meets the {what} at {job.rpm:g} rpm: {how} exceeds it by {100 * v:.1f} %'
+        return worst, (f'no plan meets the {what} at {job.rpm:g} rpm: {how} exceeds it by {100 * v:.2g} %'
                        + (f'; drive limits saturated: {", ".join(active)}' if active else '') + checked)
 
     # -- baseline ----------------------------------------------------------------

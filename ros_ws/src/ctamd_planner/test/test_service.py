@@ -349,3 +349,22 @@ def test_final_check_rejects_bad_samples(solved):
         with pytest.raises(SolverFailed):
             check_samples(prob.replace(suite=dataclasses.replace(
                 prob.suite, drive=dataclasses.replace(prob.suite.drive, topology='single_switch'))), bad, 'x')
+
+
+def test_reference_miss_on_a_feasible_problem_is_solver_failed(solved, monkeypatch):
+    svc0, first = solved
+    good = svc0.cache.get(first.job.problem, 'nelder_mead')
+
+    def failing_reference(grid, starts=(), **kw):
+        prof = grid.evaluate(0.5 * good.current)            # crosses the hump too slowly: infeasible
+        return ReferenceResult(0.5 * good.current, prof, 7, 0.1, False, 'Iteration limit reached')
+
+    monkeypatch.setattr(service_mod, 'reference_optimum', failing_reference)
+    svc, _ = make(None)
+    svc.cache.put(first.job.problem, 'nelder_mead', good)   # Nelder–Mead has a feasible plan here
+    req = PlanRequest(3000.0, 'intake', 'open', 'reference')
+    with pytest.raises(SolverFailed) as e:
+        svc.plan(req)
+    assert 'Nelder–Mead\'s plan is feasible' in str(e.value)
+    with pytest.raises(SolverFailed):                       # cached as such, not as INFEASIBLE
+        svc.lookup(svc.resolve(req))
