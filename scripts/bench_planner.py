@@ -50,14 +50,21 @@ from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig  # 
 
 
 def _harness():
-    for path in (REPO / 'tests' / 'conftest.py', REPO / 'tests' / 'sim' / 'conftest.py'):
+    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id): wherever they live now."""
+    tests = REPO / 'tests'
+    cands = [tests / 'nodeproc.py', *sorted(tests.glob('*/nodeproc.py')), tests / 'conftest.py',
+             *sorted(tests.glob('*/conftest.py'))]
+    for path in cands:
         if path.is_file() and 'class NodeProcess' in path.read_text(errors='replace'):
-            spec = importlib.util.spec_from_file_location('ctamd_test_harness', path)
+            if 'nodeproc' in sys.modules and getattr(sys.modules['nodeproc'], 'NodeProcess', None):
+                return sys.modules['nodeproc']
+            spec = importlib.util.spec_from_file_location('nodeproc', path)
             mod = importlib.util.module_from_spec(spec)
-            sys.modules['ctamd_test_harness'] = mod
+            sys.modules['nodeproc'] = mod
             spec.loader.exec_module(mod)
             return mod
-    raise SystemExit('no process harness (tests/sim/conftest.py) to start the node with')
+    raise ImportError('no process harness (class NodeProcess) in tests/nodeproc.py, tests/*/nodeproc.py '
+                      'or tests/*/conftest.py')
 
 
 def pct(values, q):

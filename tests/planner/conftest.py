@@ -26,14 +26,21 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _load_harness():
-    for path in (REPO / 'tests' / 'conftest.py', REPO / 'tests' / 'sim' / 'conftest.py'):
+    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id): wherever they live now."""
+    tests = REPO / 'tests'
+    cands = [tests / 'nodeproc.py', *sorted(tests.glob('*/nodeproc.py')), tests / 'conftest.py',
+             *sorted(tests.glob('*/conftest.py'))]
+    for path in cands:
         if path.is_file() and 'class NodeProcess' in path.read_text(errors='replace'):
-            spec = importlib.util.spec_from_file_location('ctamd_test_harness', path)
+            if 'nodeproc' in sys.modules and getattr(sys.modules['nodeproc'], 'NodeProcess', None):
+                return sys.modules['nodeproc']
+            spec = importlib.util.spec_from_file_location('nodeproc', path)
             mod = importlib.util.module_from_spec(spec)
-            sys.modules['ctamd_test_harness'] = mod
+            sys.modules['nodeproc'] = mod
             spec.loader.exec_module(mod)
             return mod
-    raise ImportError('no shared process harness (NodeProcess) in tests/conftest.py or tests/sim/conftest.py')
+    raise ImportError('no process harness (class NodeProcess) in tests/nodeproc.py, tests/*/nodeproc.py '
+                      'or tests/*/conftest.py')
 
 
 harness = _load_harness()
