@@ -515,6 +515,8 @@ class PlannerService:
         self.log(f'reference {prob.direction} @ {prob.rpm:g} rpm: {status} '
                  f'{r.profile.loss:.4g} J, {r.evaluations} evaluations, {r.wall_time:.1f} s')
         self.cache.put(prob, 'reference', e)
+        with self._verified_lock:      # the NM plan of this speed now has a reference gap to report
+            self._verified.pop((self.cache.key(prob, 'nelder_mead'), prob.rpm), None)
         return e
 
     def _solve_nm(self, job: Job, guard: Guard) -> Solved:

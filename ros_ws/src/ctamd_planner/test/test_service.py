@@ -368,3 +368,23 @@ def test_reference_miss_on_a_feasible_problem_is_solver_failed(solved, monkeypat
     assert 'Nelder–Mead\'s plan is feasible' in str(e.value)
     with pytest.raises(SolverFailed):                       # cached as such, not as INFEASIBLE
         svc.lookup(svc.resolve(req))
+
+
+def test_nelder_mead_plan_reports_its_reference_gap_once_known(solved, monkeypatch):
+    svc0, first = solved
+    good = svc0.cache.get(first.job.problem, 'nelder_mead')
+
+    def reference_95(grid, starts=(), **kw):          # pretend the reference is 5 % better
+        prof = grid.evaluate(good.current)
+        prof.loss = good.loss / 1.05
+        return ReferenceResult(good.current, prof, 5, 0.1, True, 'fake')
+
+    monkeypatch.setattr(service_mod, 'reference_optimum', reference_95)
+    svc, _ = make(None)
+    svc.cache.put(first.job.problem, 'nelder_mead', good)
+    req = PlanRequest(3000.0, 'intake', 'open')
+    assert math.isnan(svc.plan(req).metrics['reference_gap'])
+    svc.plan(PlanRequest(3000.0, 'intake', 'open', 'reference'))
+    s = svc.plan(req)
+    assert s.metrics['reference_gap'] == pytest.approx(0.05, rel=1e-3)
+    assert 'above the reference' in s.message
