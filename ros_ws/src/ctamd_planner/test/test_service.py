@@ -209,9 +209,9 @@ def test_closing(solved, cache_dir):
     assert s.metrics['ohmic_loss'] == pytest.approx(solved[1].metrics['ohmic_loss'], rel=0.05)
 
 
-@pytest.mark.xfail(strict=False, reason='optimiser.KnotShape.current() estimates the gas work with the force at '
-                   't = 0 over the whole stroke (ext_torque(zeros)), so the brake scale is negative for every x '
-                   'and Nelder–Mead never leaves score 50; needs a fix in optimiser.py (reported)')
+@pytest.mark.xfail(strict=False, reason='Nelder–Mead with a gas force stalls for every x (even 20 N): the shape '
+                   'solves the brake scale without the gas work, the gas then stalls the valve and current() stops '
+                   'its fixed-point passes at the stall; needs a fix in optimiser.py (reported)')
 def test_exhaust_gas_force_is_planned_for(solved, cache_dir):
     svc, log = make(cache_dir)
     s = svc.plan(PlanRequest(3000.0, 'exhaust', 'open', gas_force_peak=150.0))
