@@ -118,8 +118,11 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto'):
             k1, w1, c1 = last[0], time.perf_counter(), time.process_time()
             sim_cpu1 = _proc_cpu(proc.proc.pid)
             rate = (k1 - k0) / (w1 - w0)
+            steps = max(k1 - k0, 1)
             results.append(dict(steps_per_s=rate, driver_cpu_share=(c1 - c0) / (w1 - w0),
-                                sim_cpu_share=(sim_cpu1 - sim_cpu0) / (w1 - w0)))
+                                sim_cpu_share=(sim_cpu1 - sim_cpu0) / (w1 - w0),
+                                sim_cpu_us_per_step=(sim_cpu1 - sim_cpu0) / steps * 1e6,
+                                driver_cpu_us_per_step=(c1 - c0) / steps * 1e6))
         finally:
             ex.shutdown()
             node.destroy_node()
@@ -174,7 +177,11 @@ def main(argv=None):
                   f'{median_of(rows, "steps_per_s"):.0f} steps/s '
                   f'(median of {a.repeats}: {", ".join(f"{r["steps_per_s"]:.0f}" for r in rows)}); '
                   f'CPU share sim {median_of(rows, "sim_cpu_share"):.2f}, '
-                  f'driver {median_of(rows, "driver_cpu_share"):.2f} (target >= 1000 with 16)')
+                  f'driver {median_of(rows, "driver_cpu_share"):.2f}; CPU per step sim '
+                  f'{median_of(rows, "sim_cpu_us_per_step"):.0f} µs + driver '
+                  f'{median_of(rows, "driver_cpu_us_per_step"):.0f} µs '
+                  f'(=> <= {1e6 / (median_of(rows, "sim_cpu_us_per_step") + median_of(rows, "driver_cpu_us_per_step")):.0f}'
+                  f' steps/s on idle cores) (target >= 1000 with 16)')
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2))
     return 0

@@ -249,3 +249,24 @@ def test_bad_commands_are_rejected_or_clamped_and_counted(tmp_path, ros_domain, 
     finally:
         drv.close()
         assert sim.stop() == 0, sim.log()[-3000:]
+
+
+def test_free_run_holds_the_last_command(tmp_path, ros_domain, rclpy_context):
+    """free_run: the sim advances on its own wall timer, any step index is accepted, the last
+    command is held (the applied voltage shows it)."""
+    pf = write_params(tmp_path, {'mode': 'free_run', 'free_run_tick': 0.02, 'free_run_real_time_factor': 0.01,
+                                 'valves': {'names': ['cyl1_intake_a', 'cyl1_exhaust_a']}})
+    sim = start_sim(tmp_path, ros_domain, pf)
+    drv = Driver(rclpy_context, None, 0, answer=False)
+    try:
+        assert spin_until(drv.ex, lambda: len(drv.states) >= 3, STARTUP_TIMEOUT), sim.log()[-3000:]
+        steps = sorted(drv.states)
+        assert all(k % 4 == 0 for k in steps), steps                # 0.01·0.02 s / 50 µs = 4 steps per tick
+        drv.send(123456, [1.5, -2.0])                              # any step index is fine here
+        assert spin_until(drv.ex, lambda: list(drv.state_log[-1].voltage) == [1.5, -2.0], 10.0)
+        k = drv.state_log[-1].step
+        assert spin_until(drv.ex, lambda: drv.state_log[-1].step >= k + 8, 10.0)
+        assert list(drv.state_log[-1].voltage) == [1.5, -2.0]     # still held
+    finally:
+        drv.close()
+        assert sim.stop() == 0, sim.log()[-3000:]

@@ -16,6 +16,7 @@ sim_node:
     model_file: ''                      # ctamd_model parameter YAML ('' = ctamd_model's config/actuator.yaml)
     control_dt: 5.0e-05                  # control step, s (the lock-step period; default 20 kHz)
     substeps: 4                         # RK4 sub-steps per control step
+    backend: 'auto'                     # integrator: numpy (reference) | numba (compiled, optional) | auto
     initial_position: 'seat'            # where every valve starts, latched at zero current
     impact_log_max: 100000              # impacts kept in EngineSim.impacts (oldest dropped)
     valves:

@@ -52,6 +52,28 @@ if numba is not None:
             di = 0.0
         return tq * invJ, di
 
+    @njit(cache=True, inline='always')
+    def _di(I, V, k, sg, cd, P):
+        """dI/dt at ω = 0 (as _f: V − R·I − k·0)."""
+        di = (V - P[3] * I - k * 0.0) * P[4]
+        if sg != 0.0 and I == 0.0 and sg * di < 0.0:
+            di = 0.0
+        if cd == 0.0:
+            di = 0.0
+        return di
+
+    @njit(cache=True, inline='always')
+    def _static_torque(T0, k, I, t, g0, P):
+        """Torque at ω = 0 (as _f: friction terms vanish exactly)."""
+        tq = T0 + k * I
+        if P[6] != 0.0:
+            tq = tq - P[6] * 0.0
+        if P[7] != 0.0:
+            tq = tq - P[7] * math.tanh(0.0 * P[8])
+        if g0 != -math.inf:
+            tq = tq - P[9] * math.exp((g0 - t) * P[10])
+        return tq
+
     @njit(cache=True)
     def run_substeps(j0, nsub, t0, h, th, om, I, V, cb, cc, sig, cond, gas_t0, free, latched, stuck,
                      tripped, limit, P, seat, stop, ev, e_ohmic, e_bus, e_clamp):
@@ -80,6 +102,44 @@ if numba is not None:
                 g0 = gas_t0[i]
                 fr = free[i]
                 th0, om0, I0 = th[i], om[i], I[i]
+                if fr == 0.0 and om0 == 0.0:
+                    # latched or stuck: θ and ω stay, so the trig is constant over the stages and
+                    # only the (linear) current moves — the same arithmetic as the general path
+                    x = P[0] * th0
+                    sn = math.sin(x)
+                    k = P[1] * sn
+                    T0 = P[2] * sn * math.cos(x)
+                    d1 = _di(I0, Vi, k, sg, cd, P)
+                    I2 = I0 + hh * d1
+                    d2 = _di(I2, Vi, k, sg, cd, P)
+                    I3 = I0 + hh * d2
+                    d3 = _di(I3, Vi, k, sg, cd, P)
+                    I4 = I0 + h * d3
+                    d4 = _di(I4, Vi, k, sg, cd, P)
+                    In = I0 + h6 * (d1 + 2.0 * (d2 + d3) + d4)
+                    q = h6 * (I0 + 2.0 * (I2 + I3) + I4)
+                    w = h6 * (I0 * I0 + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
+                    e = False
+                    if sg != 0.0 and sg * In < 0.0:
+                        e = True
+                        In = 0.0
+                    lat = latched[i]
+                    if lat != 0 and not stuck[i]:
+                        a1r = _static_torque(T0, k, I0, t, g0, P) * P[5]
+                        ae = _static_torque(T0, k, In, t + h, g0, P) * P[5]
+                        if a1r * lat < 0.0 or ae * lat < 0.0:
+                            e = True
+                    if e:
+                        ev[i] = True
+                        any_ev = True
+                        continue
+                    I[i] = In
+                    e_ohmic[i] += R * w
+                    e_bus[i] += cb[j, i] * q
+                    e_clamp[i] += cc[j, i] * q
+                    if abs(In) > limit and not tripped[i] and cd != 0.0:
+                        trip = True
+                    continue
                 a1, d1 = _f(th0, om0, I0, Vi, t, sg, cd, g0, P)
                 a1r = a1
                 a1 = a1 * fr

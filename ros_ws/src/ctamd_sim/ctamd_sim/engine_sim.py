@@ -214,6 +214,7 @@ class EngineSim:
         self.gas.reset()
         self.crank.reset()
         self.faults.clear()
+        self._codes = self.faults.codes()
         for key, code in (('faults.stuck', FAULT_STUCK), ('faults.open_circuit', FAULT_OPEN_CIRCUIT),
                           ('faults.sensor_dropout', FAULT_SENSOR_DROPOUT),
                           ('faults.overcurrent_trip', FAULT_OVERCURRENT_TRIP)):
@@ -301,7 +302,7 @@ class EngineSim:
             if not 0 <= idx < self.n_valves:
                 raise KeyError(f'valve index {idx} out of range')
         self._apply_fault(idx, code)
-        self._measurement.fault = self.faults.codes()
+        self._measurement.fault = self._codes
 
     def _apply_fault(self, idx, code):
         f = self.faults
@@ -316,6 +317,7 @@ class EngineSim:
         newly = f.tripped & ~was_tripped
         if newly.any():
             self.drive.trip(newly, self.plant.I)
+        self._codes = f.codes()
 
     # -- stepping ------------------------------------------------------------
     def step(self, voltage) -> Measurement:
@@ -387,6 +389,7 @@ class EngineSim:
         self.counters['overcurrent_trips'] += int(np.count_nonzero(new))
         f.masks[FAULT_OVERCURRENT_TRIP] |= new
         self.drive.trip(new, self.plant.I)
+        self._codes = f.codes()
         return new
 
     def _step_compiled_zoh(self, voltage, oc, cond, t0, h, nsub, limit):
@@ -425,7 +428,7 @@ class EngineSim:
                     plant.e_ohmic[i] += plant.R * w[i]
                     plant.e_bus[i] += cb2[j, i] * q[i]
                     plant.e_clamp[i] += cc2[j, i] * q[i]
-            if self._trip_check(limit, oc) is not None:
+            if self._trip_check(limit, oc) is not None:     # STATUS_CHECK_TRIP, or after events
                 V2, cb2, cc2, sig_a = (np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n)),
                                        np.empty(n))
                 drive_zoh(v, *dargs[:11], V2, cb2, cc2, sig_a)
@@ -478,6 +481,9 @@ class EngineSim:
         r = self.params.r
         names = self.layout.names
         k = self.step_index - 1
+        # copy on write: earlier Measurements keep their own snapshot
+        self.last_landing_velocity = self.last_landing_velocity.copy()
+        self.landing_count = self.landing_count.copy()
         for (t, i, side, omc) in self.plant.impacts:
             vel = abs(r * omc)
             armed = self._armed_seat if side == SEAT else self._armed_stop
@@ -509,7 +515,7 @@ class EngineSim:
             at_stop = np.where(drop, pv.at_stop, at_stop)
         cr = self.crank
         m = Measurement(self.step_index, self.time, th, om, cur, lift, np.array(self._applied, dtype=float),
-                        seated, at_stop, self.faults.codes(), self.last_landing_velocity.copy(),
-                        self.landing_count.copy(), cr.angle_deg, cr.speed_rpm, cr.speed_command_rpm, cr.cycle)
+                        seated, at_stop, self._codes, self.last_landing_velocity,
+                        self.landing_count, cr.angle_deg, cr.speed_rpm, cr.speed_command_rpm, cr.cycle)
         self._prev = m
         return m
