@@ -28,8 +28,10 @@ weight far above their Lagrange multipliers, so the penalised minimum sits ON
 the binding constraint; the plan is made against (1 − time_margin)·limit so the
 forward-simulated plan keeps a little slack.  A stalled valve (ω² ≤ 0 after the
 start) scores a large value graded by the deficit, so the simplex can climb out.
-Nelder–Mead is restarted from its best point (a fresh simplex) until a restart
-improves by less than ``tol`` relative — plain NM stalls on these curved valleys.
+Nelder–Mead is restarted from its best point (a fresh simplex) every
+``restart_evaluations`` until a restart improves by less than ``tol`` relative —
+plain NM stalls on these curved valleys.  At 6000 rpm that is ~21–24k
+evaluations (~20 s on this machine): 0.2280 J; 40k would give 0.2279 J.
 """
 from __future__ import annotations
 
@@ -84,7 +86,7 @@ class BernsteinShape:
         m2[self.g.i_far:] = 0.0
         return m1, m2
 
-    def slew_limit(self, m, prof):
+    def slew_limit(self, m, omega):
         """Limit the rise and fall of |I| to what the bus voltage allows (vectorised).
 
         Along the path the magnitude m = σ·I may grow per interval by at most
@@ -99,9 +101,9 @@ class BernsteinShape:
         sg = self.sign
         vhi = 0.97 * (-g.vlo if sg < 0 else g.vhi)
         vlo = 0.97 * (-g.vhi if sg < 0 else g.vlo)
-        emf = sg * g.kf * g.d * prof.omega
+        emf = sg * g.kf * g.d * omega
         # the voltage check sees L·slope·ω at both ends of an interval: limit with the larger ω
-        om = np.maximum(prof.omega[1:], prof.omega[:-1])
+        om = np.maximum(omega[1:], omega[:-1])
         dt = np.abs(g.dth) / np.where(om > 0, om, np.inf)
         up = np.maximum(vhi - a.R * m[1:] - emf[1:], 0.0) * dt / a.L
         dn = np.maximum(a.R * m[:-1] + emf[:-1] - vlo, 0.0) * dt / a.L
@@ -110,6 +112,13 @@ class BernsteinShape:
         D = np.concatenate([np.cumsum(dn[::-1])[::-1], [0.0]])   # steps from k to the end
         m = np.minimum(m, D + np.minimum.accumulate((m - D)[::-1])[::-1])
         return np.maximum(m, 0.0)
+
+    def _motion(self, cur, ext):
+        """ω², |ω|, t and the steps dt along the path for a current on the grid."""
+        g = self.g
+        om2 = g.omega2_of(cur, g.cumwork(ext))
+        omega = np.sqrt(np.maximum(om2, 0.0))
+        return (om2, omega, *g.times(omega))
 
     def current(self, x):
         """(current on the grid, second-half scale a, Profile)."""
@@ -126,19 +135,22 @@ class BernsteinShape:
         if a < 0:
             return self.sign * m1, a, None
         cur = self.sign * (m1 + a * m2)
-        prof = g.evaluate(cur, ext=ext)
+        # The passes only need the speed along the path (and the time, for the
+        # gas force): the full evaluation with voltages and metrics runs once, last.
+        om2, omega, t, dt = self._motion(cur, ext)
         for _ in range(self.passes):
-            if prof.stalled:
+            if np.any(om2[1:] <= 0.0) or not np.isfinite(t[-1]):
                 break
             if g.prob.gas_force_peak > 0:
-                ext = g.ext_torque(prof.t)
+                ext = g.ext_torque(t)
                 need = g.required_far_work(g.cumwork(ext)[g.i_far])
-            m = self.slew_limit(m1 + a * m2, prof)
+            m = self.slew_limit(m1 + a * m2, omega)
             cur = self.sign * m
             wl = g.cumwork(g.kf * cur)[g.i_far]
             # correct the brake scale for the work the limiter took away
             a = max(a + (need - wl) / w2, 0.0)
-            prof = g.evaluate(cur, ext=ext)
+            om2, omega, t, dt = self._motion(cur, ext)
+        prof = g.finish(cur, None, om2, omega, t, dt, ext)
         return cur, a, prof
 
 
@@ -166,7 +178,7 @@ class NMResult:
 
 
 def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int = 40000,
-                tol: float = 1e-6) -> NMResult:
+                tol: float = 2e-4, restart_evaluations: int = 3000) -> NMResult:
     """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same degree)."""
     shape = BernsteinShape(grid, degree)
     t0 = time.perf_counter()
@@ -182,7 +194,7 @@ def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int 
     restarts = 0
     while n_eval < max_evaluations:
         r = minimize(lambda z: score(shape, z), best_x, method='Nelder-Mead',
-                     options={'maxfev': min(6000, max_evaluations - n_eval), 'xatol': 1e-7,
+                     options={'maxfev': min(restart_evaluations, max_evaluations - n_eval), 'xatol': 1e-7,
                               'fatol': 1e-10, 'adaptive': True})
         n_eval += r.nfev
         restarts += 1
