@@ -7,7 +7,7 @@ Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
 callback (ActuatorState message in → ActuatorCommand published) when rclpy
 and ctamd_interfaces are importable (source scripts/env.sh).  Plans are the
-planner's Nelder–Mead plans at 6000 rpm (cached under .pytest_cache).
+planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
 """
 import argparse
 import os
@@ -28,7 +28,8 @@ def _plans():
     """Real planner plans at 6000 rpm (solved once, cached like the tests do)."""
     from conftest import solve_plan
     from ctamd_model import SuiteParams
-    cache = os.environ.get('CTAMD_DRIVER_PLAN_CACHE', str(ROOT / '.pytest_cache' / 'ctamd_driver_plans'))
+    from conftest import cache_root
+    cache = str(cache_root() / 'plans')
     out = []
     for d in ('open', 'close'):
         for k in ('intake', 'exhaust'):

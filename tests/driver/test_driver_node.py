@@ -7,9 +7,9 @@ sim never rejected a command and its watchdog never tripped, the
 driver answered every state and saw no gaps), services answer, a bad speed
 command is rejected and counted, Ctrl-C ends the driver cleanly.
 
-The sim and planner are the packages' own nodes (ctamd_sim sim_node,
-ctamd_planner planner_node) when installed; until they exist, small
-stand-ins here (standin_sim.py, standin_planner.py) run the same cores.
+The sim and planner are the packages' own nodes (ctamd_sim sim_node in
+lock_step mode, ctamd_planner planner_node with a 1500/3000/6000 rpm grid and
+an on-disk cache kept between runs, so a warm run needs no solve).
 """
 from __future__ import annotations
 
@@ -28,27 +28,28 @@ VALVES = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
 PROFILE = [(1500.0, 2), (6000.0, 3), (3000.0, 2)]          # (rpm, engine cycles at that speed)
 SIM_CFG = {'valves.names': VALVES, 'crank.initial_speed_rpm': 1500.0, 'crank.rate_limit': 200000.0,
            'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False}
-PLAN_CACHE = Path(os.environ.get('CTAMD_DRIVER_PLAN_CACHE', ROOT / '.pytest_cache' / 'ctamd_driver_plans'))
-# the planner node's own on-disk cache, kept between runs (keyed by model digest + planner version)
-PLANNER_CACHE = Path(os.environ.get('CTAMD_DRIVER_PLANNER_CACHE', ROOT / '.pytest_cache' / 'ctamd_driver_planner'))
+_CACHE = Path(os.environ.get('CTAMD_DRIVER_TEST_CACHE') or Path(
+    os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'ctamd_driver_tests')
+PLANNER_CACHE = _CACHE / 'planner_node'  # the planner node's own cache (keyed by model digest + planner version)
 
 
 def _sim_argv(tmp):
     exe = executable('ctamd_sim', 'sim_node')
-    if exe:
-        return [exe, '--ros-args', '-r', '__node:=sim', *ros_args({**SIM_CFG, 'mode': 'lock_step'})], 'sim_node'
-    cfg = tmp / 'sim.json'
-    cfg.write_text(json.dumps(SIM_CFG))
-    return [sys.executable, str(HERE / 'standin_sim.py'), str(cfg)], 'stand-in'
+    if not exe:
+        pytest.skip('ctamd_sim sim_node is not installed')
+    # watchdog 10 s: on this shared 2-core machine a process can be starved for over a second; a stall is
+    # not a missed step, a tripped watchdog (the sim stepping on without the driver) would be
+    return [exe, '--ros-args', '-r', '__node:=sim',
+            *ros_args({**SIM_CFG, 'mode': 'lock_step', 'watchdog_timeout': 10.0})], 'sim_node'
 
 
 def _planner_argv():
     exe = executable('ctamd_planner', 'planner_node')
-    if exe:
-        PLANNER_CACHE.mkdir(parents=True, exist_ok=True)
-        return [exe, '--ros-args', '-r', '__node:=planner',
-                *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
-    return [sys.executable, str(HERE / 'standin_planner.py')], 'stand-in'
+    if not exe:
+        pytest.skip('ctamd_planner planner_node is not installed')
+    PLANNER_CACHE.mkdir(parents=True, exist_ok=True)
+    return [exe, '--ros-args', '-r', '__node:=planner',
+            *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
 
 
 class Observer:
@@ -120,15 +121,6 @@ class Observer:
         self.rclpy.try_shutdown()
 
 
-def _sim_summary(proc):
-    """The stand-in sim's exit line {'steps', 'rejected'} (None for the real sim node)."""
-    proc.stop()
-    for line in reversed(proc.text().splitlines()):
-        if line.startswith('{') and '"rejected"' in line:
-            return json.loads(line)
-    return None
-
-
 def _have_plans(diag, rpm):
     """The driver holds plans made for (about) this speed for both kinds and directions."""
     try:
@@ -144,16 +136,15 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     drv = executable('ctamd_driver', 'driver_node')
     if not drv:
         pytest.skip('ctamd_driver is not installed (run scripts/setup.sh and source scripts/env.sh)')
-    pytest.importorskip('ctamd_sim.engine_sim') if not executable('ctamd_sim', 'sim_node') else None
-    PLAN_CACHE.mkdir(parents=True, exist_ok=True)
     sim_argv, sim_kind = _sim_argv(tmp_path)
     pl_argv, pl_kind = _planner_argv()
     obs = Observer()
     try:
-        planner = procs('planner', pl_argv, {'CTAMD_DRIVER_PLAN_CACHE': str(PLAN_CACHE)})
+        planner = procs('planner', pl_argv)
         driver = procs('driver', [drv, '--ros-args', '-r', '__node:=driver',
                                   *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
-                                             'plans.request_timeout': 120.0, 'diagnostics_period': 0.5})])
+                                             'plans.request_timeout': 120.0, 'diagnostics_period': 0.5,
+                                             'supervisor.stale_timeout_s': 8.0})])
         obs.spin(1.0)
         # plans first (the planner may have to solve them): the sim starts once the driver holds
         # covering plans for the whole profile, so no simulated time is spent waiting on the planner
@@ -208,15 +199,15 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     assert {(e.valve_name, e.direction) for e in events} == {(v, d) for v in VALVES for d in ('open', 'close')}
     # no lock-step step missed: the driver answered every state, in order, without gaps; the sim
     # never rejected a command nor tripped its watchdog.
+    assert obs.sim_diag, 'no sim diagnostics seen'
     if obs.sim_diag:
         assert obs.sim_diag.get('watchdog_tripped') == 'False', obs.sim_diag
         assert obs.sim_diag.get('watchdog_trips', '0') == '0', obs.sim_diag
         assert obs.sim_diag.get('rejected_commands') == '0', obs.sim_diag
-    sim_summary = _sim_summary(procs.started[2])
-    if sim_summary is not None:
-        assert sim_summary['rejected'] == 0, sim_summary
     assert diag.get('step_gaps') == '0' and diag.get('rejected_states') == '0', diag
-    assert int(diag['commands']) == int(diag['states'])
+    # every distinct state answered once; re-published duplicates re-sent the same command
+    assert int(diag['commands']) == int(diag['states']) - int(diag['duplicate_states']) - int(diag['old_states'])
+    assert diag.get('old_states') == '0', diag
     assert diag.get('faults') == 'OK', diag
     assert diag.get('core.rejected_speed_commands') == '1', diag
     assert rc_drv == 0, f'driver did not exit cleanly on SIGINT (rc {rc_drv})'

@@ -178,8 +178,9 @@ class DriverNode(Node):
         self.engine: EngineInput | None = None
         self._pending_cmd = None
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.stats = dict(states=0, rejected_states=0, step_gaps=0, commands=0, events=0, events_out_of_limits=0,
-                          plan_requests=0, plans_accepted=0, plan_errors=0)
+        self.stats = dict(states=0, rejected_states=0, step_gaps=0, duplicate_states=0, old_states=0, commands=0,
+                          events=0, events_out_of_limits=0, plan_requests=0, plans_accepted=0, plan_errors=0)
+        self._last_cmd = None
         self.last_step = None
         self._rate_t0, self._rate_n, self.loop_rate = time.monotonic(), 0, 0.0
         self._cb_time_max = 0.0
@@ -235,6 +236,15 @@ class DriverNode(Node):
                                     f'the {core.n} valves; answering 0 V', throttle_duration_sec=2.0)
             self._publish_cmd(msg, np.zeros(core.n))
             return
+        if self.last_step is not None and msg.step <= self.last_step:
+            # a re-published state (the sim re-sends state k while it waits for command k): answer it
+            # again with the command already computed for k — never run the control step twice
+            if msg.step == self.last_step and self._last_cmd is not None:
+                self.stats['duplicate_states'] += 1
+                self.pub_cmd.publish(self._last_cmd)
+            else:
+                self.stats['old_states'] += 1
+            return
         if self.last_step is not None and msg.step != self.last_step + 1:
             self.stats['step_gaps'] += 1
         self.last_step = msg.step
@@ -272,6 +282,7 @@ class DriverNode(Node):
         cmd.valve_names = self.names
         cmd.voltage = _arr(v)
         self.pub_cmd.publish(cmd)
+        self._last_cmd = cmd
         self.stats['commands'] += 1
 
     def _publish_event(self, e):

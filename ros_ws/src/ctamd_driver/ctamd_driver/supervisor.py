@@ -68,7 +68,7 @@ class SupervisorParams:
     hard_landing_velocity: float = 0.6    # m/s (a fault; the 0.3 m/s limit is reported per event)
     landing_timeout_s: float = 1.0e-3     # s after the plan's end
     sensor_nan_steps: int = 20            # 1 ms at 20 kHz: the observer predicts through shorter gaps
-    stale_timeout_s: float = 0.5          # s wall clock without an actuator state
+    stale_timeout_s: float = 2.0          # s wall clock without an actuator state (a loaded host can stall ~1 s)
 
     def __post_init__(self):
         if not (isinstance(self.overcurrent_a, (int, float)) and math.isfinite(self.overcurrent_a)

@@ -2,9 +2,11 @@
 
 Closed-loop tests need ctamd_sim (EngineSim) and ctamd_planner (the real
 Nelder–Mead plans); they are skipped when those packages are not importable.
-Planner solutions are cached in pytest's cache folder, keyed by the model
-digest, the request and a hash of the planner's source (so a planner change
-re-solves).
+Planner solutions are cached on disk between runs (scripts/test.sh turns the
+pytest cache off) in $CTAMD_DRIVER_TEST_CACHE, default
+~/.cache/ctamd_driver_tests, keyed by the model digest, the request and a hash
+of the planner's source (so a planner change re-solves, a stale plan is never
+used).
 """
 import hashlib
 import os
@@ -97,9 +99,17 @@ def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, m
     return Plan.from_arrays(**d)
 
 
+def cache_root() -> Path:
+    base = os.environ.get('CTAMD_DRIVER_TEST_CACHE') or os.path.join(
+        os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache'), 'ctamd_driver_tests')
+    return Path(base)
+
+
 @pytest.fixture(scope='session')
-def plan_cache(request):
-    return request.config.cache.mkdir('ctamd_driver_plans')
+def plan_cache():
+    d = cache_root() / "plans"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
 
 
 @pytest.fixture(scope='session')
