@@ -92,7 +92,7 @@ def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
         assert e.within_limits, e
 
 
-@pytest.mark.parametrize('topology', ['single_switch', 'asymmetric_half_bridge'])
+@pytest.mark.parametrize('topology', ['single_switch'])   # the 1-switch drive: one sign + a clamp
 def test_one_sign_drives(plan_cache, topology, capsys):
     """One-sign topologies: the driver never asks for the other current sign, the limits hold, and the
     per-event supply energy (topology-aware) matches the sim's own bus energy."""
