@@ -2,6 +2,9 @@
 
 Engine-speed profile 1500 → 6000 → 3000 rpm, a few engine cycles per speed
 (lock-step over ROS runs ~1000 steps/s, so simulated time is kept short).
+The planner is stopped before the 3000 rpm phase (the driver keeps running on
+its covering 6000 rpm plan) and restarted after it (the driver reconnects and
+switches to the 3000 rpm plan).
 Checks: every valve event meets the limits, no lock-step step is missed (the
 sim never rejected a command and its watchdog never tripped, the
 driver answered every state and saw no gaps), services answer, a bad speed
@@ -155,12 +158,27 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
         allp = (planner, driver, sim)
         obs.wait(lambda: obs.engine is not None, 60, 'the first engine state', procs=allp)
         n_skip = len(obs.events)
+        marks = {}
         for rpm, cycles in PROFILE:
+            if rpm == 3000.0:
+                # the planner goes down: the driver must keep running on its cached (covering) 6000 rpm plan
+                planner.stop()
+                allp = (driver, sim)
+                obs.wait(lambda: obs.diag.get('planner_available') == 'False', 30, 'the driver to see the '
+                         'planner gone', procs=allp)
             obs.command(rpm)
             obs.wait(lambda: obs.engine is not None and abs(obs.engine.speed_rpm - rpm) < 1.0, 120,
                      f'engine at {rpm} rpm', procs=allp)
             c0 = obs.engine.cycle
             obs.wait(lambda: obs.engine.cycle >= c0 + cycles, 300, f'{cycles} cycles at {rpm} rpm', procs=allp)
+        marks['planner_down_end'] = len(obs.events)
+        # the planner comes back: the driver reconnects and gets its 3000 rpm plan
+        planner2 = procs('planner2', pl_argv)
+        allp = (planner2, driver, sim)
+        obs.wait(lambda: _have_plans(obs.diag, 3000.0), 600, 'the 3000 rpm plans after the planner came back',
+                 poll=0.5, procs=allp)
+        c0 = obs.engine.cycle
+        obs.wait(lambda: obs.engine.cycle >= c0 + 2, 300, '2 more cycles at 3000 rpm', procs=allp)
         obs.spin(1.0)
         # services and a bad command
         r = obs.call(obs.reset, obs.Trigger.Request())
@@ -194,6 +212,14 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     for e in events:
         assert e.within_limits and e.t_5_95 <= e.t_5_95_limit and e.landing_velocity <= 0.3, (
             e.valve_name, e.direction, e.engine_speed_rpm, e.t_5_95, e.landing_velocity)
+    # planner down: 3000 rpm events ran on the covering 6000 rpm plan; back up: on the 3000 rpm plan
+    e6000 = [e for e in events if abs(e.engine_speed_rpm - 6000.0) < 1.0]
+    down = [e for e in obs.events[n_skip:marks['planner_down_end']] if abs(e.engine_speed_rpm - 3000.0) < 1.0]
+    up = [e for e in obs.events[marks['planner_down_end']:] if abs(e.engine_speed_rpm - 3000.0) < 1.0]
+    assert down and up and e6000
+    plan6000 = e6000[0].planned_ohmic_loss
+    assert all(abs(e.planned_ohmic_loss - plan6000) < 1e-9 for e in down)
+    assert any(e.planned_ohmic_loss < 0.9 * plan6000 for e in up[-4:]), [e.planned_ohmic_loss for e in up]
     speeds = {round(e.engine_speed_rpm, -2) for e in events}
     assert {1500.0, 6000.0, 3000.0} <= speeds, speeds
     assert {(e.valve_name, e.direction) for e in events} == {(v, d) for v in VALVES for d in ('open', 'close')}
