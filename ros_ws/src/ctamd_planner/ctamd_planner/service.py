@@ -200,16 +200,38 @@ class Guard:
 
 
 class GuardedGrid(PhaseGrid):
-    """A PhaseGrid whose evaluate() checks a Guard, so a solve can be stopped between evaluations."""
+    """A PhaseGrid that checks a Guard in the calls every objective evaluation makes.
+
+    The optimisers cannot be interrupted from outside, but every evaluation of a
+    current profile goes through the grid (work, times, the profile): hooking
+    those lets a solve stop within one evaluation (~ms) of a cancel or deadline,
+    whichever of them a given optimiser version calls.
+    """
 
     def __init__(self, prob: Problem, guard: Guard | None = None):
         super().__init__(prob)
         self.guard = guard
 
+    def _check(self):
+        guard = getattr(self, 'guard', None)      # None while PhaseGrid.__init__ runs
+        if guard is not None:
+            guard.check()
+
     def evaluate(self, *args, **kw):
-        if self.guard is not None:
-            self.guard.check()
+        self._check()
         return super().evaluate(*args, **kw)
+
+    def finish(self, *args, **kw):
+        self._check()
+        return super().finish(*args, **kw)
+
+    def times(self, *args, **kw):
+        self._check()
+        return super().times(*args, **kw)
+
+    def cumwork(self, *args, **kw):
+        self._check()
+        return super().cumwork(*args, **kw)
 
 
 def _finite(name, v):
