@@ -60,9 +60,26 @@ def bench_inproc(n_steps, repeats, cfg):
         for v in volts:
             sim.step(v)
         w, c = time.perf_counter() - w0, time.process_time() - c0
-        out.append(dict(wall_us_per_step=w / n_steps * 1e6, cpu_us_per_step=c / n_steps * 1e6,
-                        rtf_wall=n_steps * sim.dt / w, rtf_cpu=n_steps * sim.dt / c,
-                        impacts=sim.impact_total))
+        row = dict(wall_us_per_step=w / n_steps * 1e6, cpu_us_per_step=c / n_steps * 1e6,
+                   rtf_wall=n_steps * sim.dt / w, rtf_cpu=n_steps * sim.dt / c, impacts=sim.impact_total)
+        if sim.backend == 'numba' and not sim.drive.pwm:
+            # the integrator alone (drive + RK4 sub-steps + located events), without the
+            # Measurement / sensors / bookkeeping of EngineSim.step
+            sim.reset()
+            inner = sim._step_compiled_zoh
+            spent = [0.0]
+
+            def timed(*a, **k):
+                t = time.process_time()
+                r = inner(*a, **k)
+                spent[0] += time.process_time() - t
+                return r
+            sim._step_compiled_zoh = timed
+            for v in volts:
+                sim.step(v)
+            row['integrator_cpu_us_per_step'] = spent[0] / n_steps * 1e6
+            row['integrator_rtf_cpu'] = n_steps * sim.dt / spent[0]
+        out.append(row)
     return out
 
 
@@ -169,6 +186,11 @@ def main(argv=None):
               f'({median_of(rows, "cpu_us_per_step"):.0f} µs CPU) -> real-time factor '
               f'{median_of(rows, "rtf_wall"):.3f} wall, {median_of(rows, "rtf_cpu"):.3f} CPU '
               f'(median of {a.repeats}; target >= 10)')
+        if 'integrator_rtf_cpu' in rows[0]:
+            print(f'    of which the integrator (drive + RK4 + events): '
+                  f'{median_of(rows, "integrator_cpu_us_per_step"):.1f} µs CPU -> real-time factor '
+                  f'{median_of(rows, "integrator_rtf_cpu"):.1f}; the rest is Python per-step bookkeeping '
+                  f'(Measurement, sensors, landing flags)')
     if a.only in (None, 'ros'):
         for be, n in ((be, n) for be in backends for n in (1, 16)):
             rows = bench_ros(n, a.seconds, a.repeats, a.substeps, be)
