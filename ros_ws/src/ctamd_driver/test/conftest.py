@@ -130,8 +130,11 @@ def plans_6000(plan_cache):
 
 NOMINAL_SENSORS = {'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False,
                    'crank.initial_speed_rpm': 6000.0}
-DISTURBED = {'friction.viscous': 1e-4, 'friction.coulomb': 0.02, 'mismatch.Kc': 0.9,
-             'gas.force_peak': 200.0, 'gas.window_start_deg': 0.0}
+DISTURBED = {'friction.viscous': 1e-4, 'friction.coulomb': 0.02, 'mismatch.Kc': 0.9, 'gas.force_peak': 200.0}
+# The sim's blow-down window opens 90° after firing TDC; with the default exhaust timing (half-open at
+# 120°) a 6000 rpm opening leaves the seat at about TDC, before it.  The disturbed tests move the exhaust
+# events 110° later (same 280° spacing) so every exhaust opening starts inside the window and meets the gas.
+DISTURBED_TIMING = dict(exhaust_open_deg=230.0, exhaust_close_deg=510.0)
 
 
 def closed_loop(plans, cycles, sim_config=None, driver_config=None, names=None, hook=None, measure_hook=None,

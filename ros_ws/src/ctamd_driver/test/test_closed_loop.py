@@ -9,7 +9,9 @@ import pytest
 
 from ctamd_driver.driver_core import DriverConfig
 
-from conftest import DISTURBED, closed_loop, print_events
+from ctamd_driver.timing import TimingParams
+
+from conftest import DISTURBED, DISTURBED_TIMING, closed_loop, print_events
 
 T595_LIMIT = 3.5e-3
 LAND_LIMIT = 0.3
@@ -51,10 +53,13 @@ def test_nominal_plant_meets_limits_and_plan_energy(plans_6000, capsys):
 def test_disturbed_plant_still_meets_limits(plans_6000, capsys):
     """Viscous + Coulomb friction, Kc −10 %, 200 N exhaust gas force at opening — unknown to plan and driver."""
     names = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
-    core, sim, events = closed_loop(plans_6000, cycles=2.6, sim_config=DISTURBED, names=names)
+    cfg = DriverConfig(timing=TimingParams(**DISTURBED_TIMING))
+    core, sim, events = closed_loop(plans_6000, cycles=2.6, sim_config=DISTURBED, names=names, driver_config=cfg)
     with capsys.disabled():
         print_events('disturbed (friction, Kc -10 %, 200 N gas on exhaust opening), 6000 rpm', events)
-    assert sim.plant.gas_any or np.isfinite(sim.plant.gas_t0).any()   # the gas force did act
+    # the gas force did act on every exhaust opening: each costs clearly more than an intake opening
+    intake_open = max(e.ohmic_loss for e in events if e.valve_kind == 'intake' and e.direction == 'open')
+    assert all(e.ohmic_loss > 1.05 * intake_open for e in events if e.valve_kind == 'exhaust' and e.direction == 'open')
     assert {(e.valve_name, e.direction) for e in events} == {(n, d) for n in names for d in ('open', 'close')}
     for e in events:
         assert e.completed and e.within_limits, e
@@ -66,9 +71,11 @@ def test_disturbed_plant_still_meets_limits(plans_6000, capsys):
 
 def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
     names = ['cyl1_intake_a', 'cyl1_exhaust_a']
-    cfg = DriverConfig(learning=True)
+    tp = TimingParams(**DISTURBED_TIMING)
+    cfg = DriverConfig(learning=True, timing=tp)
     core, sim, events = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names, driver_config=cfg)
-    _, _, off = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names)
+    _, _, off = closed_loop(plans_6000, cycles=5.6, sim_config=DISTURBED, names=names,
+                            driver_config=DriverConfig(timing=tp))
     with capsys.disabled():
         print('\nlearning on/off: rms (max) tracking error per cycle, um')
     for n in names:
