@@ -31,3 +31,26 @@
         max_total_crank_deg: 240.0
         landing_velocity_max: 0.3
         min_lift: 8.0e-3
+
+planner:
+  ros__parameters:
+    # The grid the driver's covering rule picks from (a plan for n rpm serves every speed <= n).
+    speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]
+    cache_dir: ''             # '' = ~/.cache/ctamd_planner (keyed by the model hash: a changed YAML re-solves)
+    method: nelder_mead
+    max_evaluations: 30000
+    presolve: true
+
+sim:
+  ros__parameters:
+    mode: lock_step
+    substeps: 4
+    joint_states_every: 20    # JointState for standard tools at 1 kHz
+
+driver:
+  ros__parameters:
+    plan_method: nelder_mead
+    plans:
+      prefetch_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]
+    learning:
+      enabled: false

@@ -48,7 +48,11 @@ def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, 
     outcome = 'interrupted'
     t0 = time.monotonic()
     try:
-        sup.start()
+        try:
+            sup.start(progress=r'presolve|planner ready')
+        except (RuntimeError, TimeoutError) as e:
+            echo(f'[engine] {e}')
+            return 'failed:start', bag
         seen = 0
         deadline = t0 + timeout
         while True:

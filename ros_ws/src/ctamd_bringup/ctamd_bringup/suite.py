@@ -33,6 +33,7 @@ class NodeSpec:
     executable: str
     required: bool = True     # the run stops if a required node dies
     parameters: dict = field(default_factory=dict)   # -p overrides on top of the params file
+    ready_log: str = ''       # regex of the log line after which the next node may start ('' = at once)
 
     def ros_args(self, params_file: str | None) -> list[str]:
         args = ['--ros-args', '-r', f'__node:={self.name}']
@@ -57,10 +58,13 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
     nodes = []
     if bag_path:
         nodes.append(NodeSpec('recorder', 'ctamd_bringup', 'recorder', required=True,
-                              parameters={'bag_path': str(bag_path), 'topics': list(topics)}))
+                              parameters={'bag_path': str(bag_path), 'topics': list(topics)},
+                              ready_log=r'recording \d+ topics'))
     nodes += [
         # The driver keeps the engine running on cached plans if the planner dies.
-        NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False),
+        # The engine starts once the planner has its speed grid solved (or cached),
+        # so the first events already have plans.
+        NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False, ready_log=r'presolve done'),
         NodeSpec('sim', 'ctamd_sim', 'sim_node'),
         NodeSpec('driver', 'ctamd_driver', 'driver_node'),
     ]

@@ -10,6 +10,7 @@ required).  No rclpy here: it supervises processes, not ROS entities.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -63,11 +64,39 @@ class Supervisor:
         self.echo = echo
         self.procs: dict[str, Managed] = {}
 
-    def start(self):
+    def start(self, ready_timeout: float = 1800.0, progress: str | None = None):
+        """Start the nodes in order; after a node with a ``ready_log`` wait for that line.
+
+        ``progress``: a regex of that node's log lines to echo while waiting.
+        """
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         for spec in self.nodes:
             self.start_node(spec)
+            if spec.ready_log:
+                self.wait_for_log(spec.name, spec.ready_log, ready_timeout, progress)
+
+    def wait_for_log(self, name: str, pattern: str, timeout: float, progress: str | None = None, poll=0.2):
+        """Block until node ``name`` logs a line matching ``pattern``; echo ``progress`` lines."""
+        m = self.procs[name]
+        if m.log_path is None:
+            raise ValueError('wait_for_log needs a log_dir')
+        want, show = re.compile(pattern), re.compile(progress) if progress else None
+        seen, t_end = 0, time.monotonic() + timeout
+        while True:
+            lines = m.log_path.read_text(errors='replace').splitlines() if m.log_path.exists() else []
+            for line in lines[seen:]:
+                if show and show.search(line):
+                    self.echo(f'[{name}] {line.split("] ", 1)[-1]}')
+                if want.search(line):
+                    return line
+            seen = len(lines)
+            if m.proc.poll() is not None:
+                raise RuntimeError(f'{name} exited (code {m.proc.returncode}) before logging /{pattern}/:\n'
+                                   + _tail(m.log_path))
+            if time.monotonic() > t_end:
+                raise TimeoutError(f'{name} did not log /{pattern}/ within {timeout:.0f} s')
+            time.sleep(poll)
 
     def start_node(self, spec: NodeSpec) -> Managed:
         cmd = [str(executable_path(spec.package, spec.executable)), *spec.ros_args(self.params_file)]
