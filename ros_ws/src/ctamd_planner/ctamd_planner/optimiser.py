@@ -4,7 +4,7 @@ Parametrisation (``BernsteinShape``): in each half-stroke the current magnitude
 is a Bernstein polynomial of u = (θe/θe_contact)², the squared electrical angle
 normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop):
 
-    first half  (accelerate):  |I| = Σ_k w_k·b_k,n(u),   w_n = start current (pinned)
+    first half  (accelerate):  |I| = Σ_k w_k·b_k,n(u),   w_n = start current (≤ its cap)
     second half (brake):       |I| = a·Σ_k v_k·b_k,n(u), v_n = 0 (no current at the stop)
 
 - w_k = x_k², v_k = x_k² ≥ 0, and the current carries the one sign σ the
@@ -19,7 +19,7 @@ normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop):
 - the result passes a vectorised voltage slew limiter, so the rise off the
   seat and the ramp-down before the far hump are what the bus allows.
 
-Degree 6 per half gives x of 6 + 6 = 12 numbers: within ~1.5 % of the 80-node
+Degree 6 per half gives x of 6 + 1 + 6 = 13 numbers: within ~1.5 % of the 80-node
 SLSQP reference at 6000 rpm (degree 3: +32 %, 4: +8 %, 5: +2.3 %).
 
 Constraints (5–95 % time, total time, peak current, bus voltage with L·dI/dt
@@ -69,7 +69,7 @@ class BernsteinShape:
         self.B1 = B * self.first[:, None]
         self.B2 = B * self.second[:, None]
         self.sign = grid.prob.sign
-        self.n = 2 * degree
+        self.n = 2 * degree + 1
 
     def initial(self) -> np.ndarray:
         """A generic start: a strong push off the contact, a mild brake."""
@@ -79,8 +79,11 @@ class BernsteinShape:
         """Unlimited magnitudes: first-half current and unit-scale second-half current."""
         x = np.asarray(x, dtype=float)
         n = self.degree
-        w1 = np.append(x[:n] ** 2, self.g.start_current_max)
-        w2 = np.append(x[n:] ** 2, 0.0)
+        # The value at the contact (the start current) is bounded by what the
+        # coil can carry before the contact lets go: cap·q²/(1 + q²) < cap.
+        q = x[n] ** 2
+        w1 = np.append(x[:n] ** 2, self.g.start_current_max * q / (1.0 + q))
+        w2 = np.append(x[n + 1:] ** 2, 0.0)
         m1 = self.B1 @ w1
         m2 = self.B2 @ w2
         m2[self.g.i_far:] = 0.0
@@ -138,7 +141,12 @@ class BernsteinShape:
         # The passes only need the speed along the path (and the time, for the
         # gas force): the full evaluation with voltages and metrics runs once, last.
         om2, omega, t, dt = self._motion(cur, ext)
-        for _ in range(self.passes):
+        # Fixed point: slew-limit the shape with the last speed profile, then
+        # correct the brake scale for the work the limiter took away (and, with
+        # a gas force, for the gas work at the new times).  The last current
+        # is the one built with the last scale, so its profile is consistent.
+        passes = self.passes if g.prob.gas_force_peak <= 0 else 4 * self.passes
+        for _ in range(passes):
             if np.any(om2[1:] <= 0.0) or not np.isfinite(t[-1]):
                 break
             if g.prob.gas_force_peak > 0:
@@ -146,10 +154,11 @@ class BernsteinShape:
                 need = g.required_far_work(g.cumwork(ext)[g.i_far])
             m = self.slew_limit(m1 + a * m2, omega)
             cur = self.sign * m
-            wl = g.cumwork(g.kf * cur)[g.i_far]
-            # correct the brake scale for the work the limiter took away
-            a = max(a + (need - wl) / w2, 0.0)
+            da = (need - g.cumwork(g.kf * cur)[g.i_far]) / w2
             om2, omega, t, dt = self._motion(cur, ext)
+            if abs(da) <= 1e-6 * max(a, 1e-3):
+                break
+            a = max(a + da, 0.0)
         prof = g.finish(cur, None, om2, omega, t, dt, ext)
         return cur, a, prof
 

@@ -215,7 +215,11 @@ class PhaseGrid:
         self.vbus = prob.suite.drive.bus_voltage
         self.imax = prob.suite.drive.current_limit
         self.landing_max = prob.suite.limits.landing_velocity_max
-        self.breakaway = abs(float(a.Kc * a.cogging_shape(pp * th_start)) / float(self.kf[0]))
+        # The contact carries the cogging torque and, at exhaust opening, the gas
+        # force pressing the valve on its seat (DESIGN §2): the coil current can
+        # build up until the motor torque exceeds both.
+        hold = abs(float(a.Kc * a.cogging_shape(pp * th_start))) + prob.gas_force_peak * a.r
+        self.breakaway = hold / abs(float(self.kf[0]))
         # The coil must be energised before the valve can leave its contact.  While the
         # current is below the breakaway value the contact holds the valve; above it the
         # valve moves, so the current at the start may exceed breakaway only by what the
