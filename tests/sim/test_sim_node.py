@@ -243,6 +243,8 @@ def test_bad_commands_are_rejected_or_clamped_and_counted(tmp_path, ros_domain, 
                     and d.get('rejected_engine_commands') == '1')
         assert spin_until(drv.ex, counted, 10.0), drv.last_diag()
         assert 'cyl1_intake_b:stuck' in drv.last_diag()['faults']
+        supply = [float(x) for x in drv.last_diag()['supply_energy_J'].split()]
+        assert len(supply) == n and all(math.isfinite(x) for x in supply)
         drv.send(2, np.zeros(n))
         assert spin_until(drv.ex, lambda: 3 in drv.engine, 10.0)
         assert drv.engine[3].speed_command_rpm == 4000.0

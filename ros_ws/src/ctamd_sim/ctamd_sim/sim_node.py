@@ -36,6 +36,11 @@ the re-publish, so reliability is worth its cost; volatile because a late
 joiner must not receive stale steps.  joint_states is best effort (viewers
 only).  /diagnostics uses the default (reliable, depth 10).
 
+/diagnostics (every ``diagnostics_period`` s): step rate, real-time factor,
+counters of accepted/rejected/clamped commands, watchdog, faults, impacts,
+and per-valve supply / clamp / ohmic energy (J, in valve_names order,
+space-separated) — ActuatorState has no field for them.
+
 Wall-clock timers use a steady clock, so ``use_sim_time`` set on this node
 (e.g. by a shared ``/**`` params file) cannot stall its own watchdog.
 """
@@ -363,6 +368,11 @@ class SimNode(Node):
                     overcurrent_trips=sim.counters['overcurrent_trips'], impacts=sim.impact_total,
                     crank_angle_deg=f'{sim.crank_angle_deg:.2f}', engine_speed_rpm=f'{sim.engine_speed_rpm:.1f}',
                     **self.c)
+        e = sim.energy     # per valve, J since start (no ActuatorState field carries these)
+        vals['supply_energy_J'] = ' '.join(f'{x:.6g}' for x in e.supply.tolist())
+        vals['clamp_energy_J'] = ' '.join(f'{x:.6g}' for x in e.clamp.tolist())
+        vals['ohmic_energy_J'] = ' '.join(f'{x:.6g}' for x in e.ohmic.tolist())
+        vals['backend'] = sim.backend
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = _stamp(sim.step_index * self.dt_ns)
