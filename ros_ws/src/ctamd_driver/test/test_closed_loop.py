@@ -133,3 +133,36 @@ def test_one_sign_drives(plan_cache, topology, capsys):
         print(f'  supply energy: events {ours:.3f} J, sim bus {bus:.3f} J; sim clamp {np.sum(sim.energy.clamp):.3f} J, '
               f'ohmic {sum(e.ohmic_loss for e in events):.3f} J')
     assert ours == pytest.approx(bus, rel=0.05)
+
+
+def test_half_lift_lands_at_the_commanded_crank_angle(plans_6000, capsys):
+    """Closed loop: the measured lift passes half lift at the commanded angles (within a step's crank travel)."""
+    from ctamd_driver.timing import TimingParams, build_valve_timing
+    names = ['cyl1_intake_a', 'cyl3_exhaust_a']
+    trace = []
+
+    def hook(k, core, sim, m, v):
+        trace.append((float(m.crank_angle_deg), np.asarray(m.lift, dtype=float).copy()))
+        return v
+    core, sim, events = closed_loop(plans_6000, cycles=2.6, names=names, hook=hook)
+    crank = np.unwrap(np.deg2rad([c for c, _ in trace]), period=4 * np.pi)
+    crank = np.rad2deg(crank)
+    lift = np.array([x for _, x in trace])
+    half = 0.5 * sim.params.full_lift
+    tm = build_valve_timing(names, TimingParams())
+    step_deg = 6 * 6000.0 * sim.dt
+    with capsys.disabled():
+        print('\nhalf-lift crossings vs commanded angle (crank deg):')
+    for i, t in enumerate(tm):
+        y = lift[:, i] - half
+        idx = np.flatnonzero(np.sign(y[1:]) != np.sign(y[:-1]))
+        assert len(idx) >= 3
+        for j in idx:
+            a = crank[j] + (crank[j + 1] - crank[j]) * (0 - y[j]) / (y[j + 1] - y[j])
+            rising = y[j + 1] > y[j]
+            target = t.open_deg if rising else t.close_deg
+            err = (a - target + 360) % 720 - 360
+            with capsys.disabled():
+                print(f'  {t.name:15s} {"open " if rising else "close"} at {a % 720:7.2f} (commanded {target:6.1f}, '
+                      f'error {err:+.2f})')
+            assert abs(err) <= step_deg, (t.name, rising, a % 720, target)
