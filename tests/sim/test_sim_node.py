@@ -43,10 +43,13 @@ SIM_PARAMS = {
 
 
 def write_params(tmp_path, extra=None):
+    """A params file shaped like ctamd_bringup's engine.yaml: a shared /** section
+    (use_sim_time, control_rate_hz, an unknown 'model' mapping) plus the node's own."""
     params = dict(SIM_PARAMS)
     params.update(extra or {})
+    shared = {'use_sim_time': True, 'control_rate_hz': 20000.0, 'model': {'drive': {'bus_voltage': 24.0}}}
     f = tmp_path / 'sim_params.yaml'
-    f.write_text(yaml.safe_dump({'sim_node': {'ros__parameters': params}}))
+    f.write_text(yaml.safe_dump({'/**': {'ros__parameters': shared}, 'sim_node': {'ros__parameters': params}}))
     return f
 
 

@@ -15,6 +15,7 @@ sim_node:
     # the engine (ctamd_sim/config.py)
     model_file: ''                      # ctamd_model parameter YAML ('' = ctamd_model's config/actuator.yaml)
     control_dt: 5.0e-05                  # control step, s (the lock-step period; default 20 kHz)
+    control_rate_hz: 0.0                # control rate, Hz; > 0 overrides control_dt (shared in /**)
     substeps: 4                         # RK4 sub-steps per control step
     backend: 'auto'                     # integrator: numpy (reference) | numba (compiled, optional) | auto
     initial_position: 'seat'            # where every valve starts, latched at zero current

@@ -36,6 +36,8 @@ class Key:
 SCHEMA: tuple[Key, ...] = (
     Key('model_file', '', "ctamd_model parameter YAML ('' = ctamd_model's config/actuator.yaml)"),
     Key('control_dt', 5.0e-5, 'control step, s (the lock-step period; default 20 kHz)', 1e-7, 1e-2),
+    Key('control_rate_hz', 0.0, 'control (lock-step) rate, Hz; > 0 overrides control_dt (the suite shares '
+        'it in the /** section)', 0.0, 1e7),
     Key('substeps', 4, 'RK4 sub-steps per control step', 1, 256),
     Key('backend', 'auto', "integrator backend: numpy (reference) | numba (compiled, same algorithm) | "
         "auto (numba when installed and the torque shapes are sinusoidal)", choices=('auto', 'numpy', 'numba')),
@@ -160,6 +162,8 @@ def resolve(user: dict | None = None) -> dict:
         if k not in BY_NAME:
             raise ParameterError(f'sim config: unknown key {k!r}; known: {sorted(BY_NAME)}')
         cfg[k] = _check(BY_NAME[k], v)
+    if cfg['control_rate_hz'] > 0:
+        cfg['control_dt'] = 1.0 / cfg['control_rate_hz']
     if cfg['gas.window_end_deg'] <= cfg['gas.window_start_deg']:
         raise ParameterError('sim config: gas.window_end_deg must exceed gas.window_start_deg')
     return cfg

@@ -182,12 +182,14 @@ class EngineSim:
         return 'numba'
 
     @classmethod
-    def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str = 'sim_node') -> 'EngineSim':
-        """A YAML mapping of config keys, or a ROS params file (``node_name`` / ``/**`` sections)."""
+    def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str | None = None) -> 'EngineSim':
+        """A YAML mapping of config keys, or a ROS params file: its ``/**`` section overlaid with
+        the node's (``node_name``; default: ``sim_node`` and ``sim``, the bringup's name)."""
         doc = yaml.safe_load(Path(path).read_text()) or {}
         if any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
             merged = {}
-            for sect in ('/**', node_name, '/' + node_name):
+            names = [node_name] if node_name else ['sim_node', 'sim']
+            for sect in ['/**'] + [p + nm for nm in names for p in ('', '/')]:
                 merged.update(_config.flatten((doc.get(sect) or {}).get('ros__parameters') or {}))
             doc = {k: v for k, v in merged.items() if k in _config.BY_NAME}
         return cls(doc, suite)

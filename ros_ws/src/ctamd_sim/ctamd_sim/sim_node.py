@@ -61,6 +61,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -121,6 +122,11 @@ def _stamp(t_ns: int) -> Time:
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
+        # The sim *is* the clock: with use_sim_time (e.g. from a shared /** section) rclpy would
+        # subscribe this node to its own /clock at the step rate.  Its timers are steady anyway.
+        if self.get_parameter('use_sim_time').value:
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
+            self.get_logger().info('use_sim_time ignored: the sim publishes /clock itself')
         self._declare()
         gp = self.get_parameter
         self.mode = gp('mode').value
