@@ -131,7 +131,8 @@ def load_run(path: str | Path, params: SuiteParams | None = None) -> Run:
 def _params_from_bag(reader) -> SuiteParams:
     """The model the run used (the recorder stores it in custom_data), else defaults."""
     for r in reader.readers:
-        text = (r.metadata.custom or {}).get(MODEL_KEY)
+        meta = getattr(getattr(r, 'storage', None), 'metadata', None)   # rosbag2 metadata.yaml
+        text = ((meta.custom if meta else None) or {}).get(MODEL_KEY)
         if text:
             return SuiteParams.from_dict(yaml.safe_load(text))
     return SuiteParams()
