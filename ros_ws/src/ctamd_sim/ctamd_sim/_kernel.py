@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 try:
     import numba
     from numba import njit
@@ -231,3 +233,31 @@ if numba is not None:
                 cb2[j, i] = cbi
                 cc2[j, i] = cci
         return count
+
+    @njit(cache=True)
+    def measure(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop):
+        """Compiled twin of the ideal/quantised part of EngineSim._measure plus the landing
+        arming flags; returns fresh (theta, omega, current, lift, seated, at_stop)."""
+        n = th.shape[0]
+        tm = np.empty(n)
+        wm = np.empty(n)
+        cm = np.empty(n)
+        lm = np.empty(n)
+        st = np.empty(n, dtype=np.bool_)
+        sp = np.empty(n, dtype=np.bool_)
+        inv = 1.0 / (stop - seat)
+        for i in range(n):
+            x = th[i]
+            tq = np.rint(x / q) * q if q != 0.0 else x
+            tm[i] = tq
+            lm[i] = r * (tq - seat)
+            wm[i] = om[i] if measure_velocity else np.nan
+            cm[i] = I[i]
+            st[i] = latched[i] == -1
+            sp[i] = latched[i] == 1
+            frac = (x - seat) * inv
+            if frac > band:
+                armed_seat[i] = True
+            if frac < 1.0 - band:
+                armed_stop[i] = True
+        return tm, wm, cm, lm, st, sp

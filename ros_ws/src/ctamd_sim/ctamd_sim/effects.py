@@ -33,7 +33,7 @@ class Sensors:
 
     def theta(self, th):
         if self.q:
-            return np.round(th / self.q) * self.q
+            return np.rint(th / self.q) * self.q
         return th.copy()
 
     def omega(self, om):

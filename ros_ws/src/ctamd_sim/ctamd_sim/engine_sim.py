@@ -62,7 +62,7 @@ def load_suite(model_file: str = '') -> SuiteParams:
     return SuiteParams.from_yaml(path) if path else SuiteParams()
 
 
-@dataclass
+@dataclass(slots=True)
 class Measurement:
     """What the sensors report at one step (arrays per valve, order = valve_names)."""
     step: int
@@ -161,6 +161,7 @@ class EngineSim:
             raise ParameterError('sim config backend: numba requested but ' + (
                 'numba is not installed' if not _kernel.available() else
                 'only the sinusoidal torque shapes are compiled'))
+        self._kmeasure = None
         if want == 'numpy' or not ok:
             return 'numpy'
         pl = self.plant
@@ -173,7 +174,10 @@ class EngineSim:
         self._kzeros = np.zeros(n)
         self._kones = np.ones(n)
         self._kV2 = None
-        from ._kernel import run_substeps    # compile now (or load numba's cache), not at the first step
+        from ._kernel import STATUS_DONE, STATUS_EVENTS, drive_zoh, measure, run_substeps
+        assert (STATUS_DONE, STATUS_EVENTS) == (0, 1)
+        self._kmeasure, self._kdrive, self._krun = measure, drive_zoh, run_substeps   # no per-step imports
+        self._kdargs = None
         z = np.zeros(1)
         run_substeps(0, 0, 0.0, 1e-6, z.copy(), z.copy(), z.copy(), np.zeros((0, 1)), np.zeros((0, 1)),
                      np.zeros((0, 1)), z, np.ones(1), np.full(1, -np.inf), np.ones(1), np.zeros(1, np.int8),
@@ -372,10 +376,11 @@ class EngineSim:
                 plant.gas_any = False
         if plant.impacts:
             self._log_impacts()
-        x = (plant.th - plant.th_seat) * (1.0 / (plant.th_stop - plant.th_seat))
-        band = self.config['contact.bounce_band']
-        self._armed_seat |= x > band
-        self._armed_stop |= x < 1.0 - band
+        if self.backend != 'numba':      # (the compiled measure() does this itself)
+            x = (plant.th - plant.th_seat) * (1.0 / (plant.th_stop - plant.th_seat))
+            band = self.config['contact.bounce_band']
+            self._armed_seat |= x > band
+            self._armed_stop |= x < 1.0 - band
         self._measurement = self._measure()
         return self._measurement
 
@@ -396,7 +401,8 @@ class EngineSim:
 
     def _step_compiled_zoh(self, voltage, oc, cond, t0, h, nsub, limit):
         """numba backend, averaged voltage: drive and sub-steps compiled, events/trips in Python."""
-        from ._kernel import STATUS_DONE, STATUS_EVENTS, drive_zoh, run_substeps
+        drive_zoh, run_substeps = self._kdrive, self._krun
+        STATUS_DONE, STATUS_EVENTS = 0, 1
         plant, drive, f = self.plant, self.drive, self.faults
         n = self.n_valves
         v = np.ascontiguousarray(voltage, dtype=np.float64)
@@ -405,9 +411,13 @@ class EngineSim:
         if self._kV2 is None or self._kV2.shape[0] != nsub:
             self._kV2, self._kcb2, self._kcc2 = np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n))
             self._ksig = np.empty(n)
+            self._kdargs = None
         V2, cb2, cc2, sig_a = self._kV2, self._kcb2, self._kcc2, self._ksig
-        dargs = (drive.s, f.tripped, oc, drive.sign, drive.lo, drive.hi, drive.single, drive.unipolar,
-                 drive.vbus, drive.vclamp, drive.OVER_RANGE_TOL * drive.vbus, V2, cb2, cc2, sig_a)
+        dargs = self._kdargs
+        if dargs is None or dargs[1] is not f.tripped or dargs[2] is not oc:
+            dargs = self._kdargs = (drive.s, f.tripped, oc, drive.sign, drive.lo, drive.hi, drive.single,
+                                    drive.unipolar, drive.vbus, drive.vclamp, drive.OVER_RANGE_TOL * drive.vbus,
+                                    V2, cb2, cc2, sig_a)
         nclamp = drive_zoh(v, *dargs)
         if nclamp:
             self.counters['clamped_commands'] += nclamp
@@ -440,7 +450,8 @@ class EngineSim:
 
     def _step_compiled(self, v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit):
         """The numba backend's sub-step loop; events and trips go back through Python."""
-        from ._kernel import STATUS_DONE, STATUS_EVENTS, run_substeps
+        run_substeps = self._krun
+        STATUS_DONE, STATUS_EVENTS = 0, 1
         plant, drive, f = self.plant, self.drive, self.faults
         n = self.n_valves
 
@@ -500,12 +511,19 @@ class EngineSim:
 
     def _measure(self) -> Measurement:
         pl, se, p = self.plant, self.sensors, self.params
-        th = se.theta(pl.th)
-        om = se.omega(pl.om)
-        cur = se.current(pl.I)
-        lift = p.r * (th - p.theta_m_seat)
-        seated = pl.latched == SEAT
-        at_stop = pl.latched == STOP
+        if self.backend == 'numba' and self._kmeasure is not None:
+            th, om, cur, lift, seated, at_stop = self._kmeasure(
+                pl.th, pl.om, pl.I, pl.latched, se.q, p.r, pl.th_seat, pl.th_stop,
+                self.config['contact.bounce_band'], se.measure_velocity, self._armed_seat, self._armed_stop)
+            if se.sigma:
+                cur = se.current(cur)
+        else:
+            th = se.theta(pl.th)
+            om = se.omega(pl.om)
+            cur = se.current(pl.I)
+            lift = p.r * (th - p.theta_m_seat)
+            seated = pl.latched == SEAT
+            at_stop = pl.latched == STOP
         drop = self.faults.dropout
         if self._prev is not None and drop.any():
             pv = self._prev
