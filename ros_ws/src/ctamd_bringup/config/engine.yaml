@@ -46,6 +46,8 @@ sim:
     mode: lock_step
     substeps: 4
     joint_states_every: 20    # JointState for standard tools at 1 kHz
+    crank:
+      rate_limit: 60000.0     # rpm/s: a sweep within a fraction of a simulated second
 
 driver:
   ros__parameters:

@@ -22,7 +22,7 @@ from .profile import ProfileError, SpeedProfile
 from .suite import METHODS, default_params_file, stop_order, suite_nodes, write_run_params
 from .supervisor import Supervisor, ros_environment
 
-DEFAULT_PROFILE = '1500:0.16,6000~0.2,6000:0.12'
+DEFAULT_PROFILE = '1500:0.16,3000:0.08,6000~0.1,6000:0.1'
 
 
 def _progress(log: Path, seen: int, echo) -> int:
@@ -41,7 +41,8 @@ def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, 
              timeout: float, echo=print) -> tuple[str, Path]:
     """One supervised run; returns (outcome, bag path)."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology)
+    run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology,
+                                  initial_rpm=SpeedProfile.load(profile).speed(0.0))
     bag = run_dir / 'bag'
     nodes = suite_nodes(profile=profile, bag_path=bag)
     sup = Supervisor(nodes, run_params, log_dir=run_dir / 'logs', env=ros_environment(), echo=echo)

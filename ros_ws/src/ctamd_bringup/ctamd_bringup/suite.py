@@ -87,8 +87,12 @@ def default_params_file() -> Path:
 
 
 def write_run_params(base: str | Path, out: str | Path, *, method: str | None = None,
-                     topology: str | None = None) -> Path:
-    """Copy the engine YAML with the run's overrides, return the new path."""
+                     topology: str | None = None, initial_rpm: float | None = None) -> Path:
+    """Copy the engine YAML with the run's overrides, return the new path.
+
+    ``initial_rpm``: the crank starts at this speed (the profile's first), so a
+    run does not begin with a ramp from the sim's default speed.
+    """
     if method is not None and method not in METHODS:
         raise ValueError(f'method must be one of {METHODS}, got {method!r}')
     if topology is not None and topology not in TOPOLOGIES:
@@ -100,6 +104,9 @@ def write_run_params(base: str | Path, out: str | Path, *, method: str | None = 
         shared.setdefault('model', {}).setdefault('drive', {})['topology'] = topology
     if method:
         doc.setdefault('driver', {}).setdefault('ros__parameters', {})['plan_method'] = method
+    if initial_rpm:
+        sim = doc.setdefault('sim', {}).setdefault('ros__parameters', {})
+        sim.setdefault('crank', {})['initial_speed_rpm'] = float(initial_rpm)
     # Every node reads the model from this very file.
     shared['model_file'] = str(Path(out).resolve())
     out = Path(out)

@@ -11,6 +11,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from ctamd_bringup.profile import SpeedProfile
 from ctamd_bringup.suite import default_params_file, suite_nodes, write_run_params
 
 ARGS = {
@@ -26,8 +27,9 @@ ARGS = {
 def _nodes(context):
     arg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
     run_dir = Path(tempfile.mkdtemp(prefix='ctamd_launch_'))
+    initial = SpeedProfile.load(arg['profile']).speed(0.0) if arg['profile'] else None
     params = write_run_params(arg['params'] or default_params_file(), run_dir / 'engine.yaml',
-                              method=arg['method'] or None, topology=arg['topology'] or None)
+                              method=arg['method'] or None, topology=arg['topology'] or None, initial_rpm=initial)
     record = arg['record'].lower() in ('true', '1', 'yes')
     bag = (arg['bag'] or 'bags/run_' + run_dir.name) if record else None
     return [Node(package=s.package, executable=s.executable, name=s.name, output='screen',
