@@ -28,7 +28,7 @@ import yaml
 from ctamd_model import ParameterError, SuiteParams
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
-from .suite import RECORDED_TOPICS
+from .suite import RECORDED_TOPICS, RELIABLE_TOPIC_TYPES
 
 
 def message_class(type_name: str):
@@ -71,14 +71,19 @@ class Recorder(Node):
         self.bag_path = Path(path)
         self.depth = int(self.get_parameter('depth').value)
         self.pending = {self.resolve_topic_name(t): t for t in self.get_parameter('topics').value}
+        n_topics = len(self.pending)
         self.bag = BagWriter(self.bag_path, suite_typestore(),
                              flush_interval=float(self.get_parameter('flush_interval_s').value))
         self._store_model(self.get_parameter('model_file').value)
         self.subs = []
+        for topic, name in list(self.pending.items()):
+            if name.lstrip('/') in RELIABLE_TOPIC_TYPES:
+                self._subscribe(topic, RELIABLE_TOPIC_TYPES[name.lstrip('/')], [], reliable=True)
         # A wall-clock timer: discovery must go on even before /clock ticks.
         self.create_timer(float(self.get_parameter('discovery_period_s').value), self._discover,
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
-        self.get_logger().info(f'recording {len(self.pending)} topics to {self.bag_path}')
+        self.get_logger().info(f'recording {n_topics} topics to {self.bag_path} '
+                               f'({n_topics - len(self.pending)} subscribed, the rest on discovery)')
 
     def _store_model(self, model_file: str):
         try:
@@ -95,18 +100,24 @@ class Recorder(Node):
                 continue
             type_name = infos[0].topic_type
             try:
-                cls = message_class(type_name)
+                message_class(type_name)
             except (ImportError, AttributeError, ValueError) as e:
                 self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
                 del self.pending[topic]
                 continue
-            offered = [i.qos_profile for i in infos]
-            self.bag.add_topic(topic, type_name, [bag_qos(q) for q in offered])
-            self.subs.append(self.create_subscription(
-                cls, topic, lambda data, t=topic: self._write(t, data), subscription_qos(offered, self.depth),
-                raw=True))
-            del self.pending[topic]
-            self.get_logger().info(f'recording {topic} [{type_name}]')
+            self._subscribe(topic, type_name, [i.qos_profile for i in infos])
+
+    def _subscribe(self, topic, type_name, offered, reliable=False):
+        cls = message_class(type_name)
+        qos = subscription_qos(offered, self.depth)
+        if reliable:  # known reliable publishers, subscribed before they exist
+            qos.reliability = ReliabilityPolicy.RELIABLE
+            qos.durability = DurabilityPolicy.VOLATILE
+        self.bag.add_topic(topic, type_name, [bag_qos(q) for q in offered] or [bag_qos(qos)])
+        self.subs.append(self.create_subscription(
+            cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True))
+        del self.pending[topic]
+        self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def _write(self, topic: str, data: bytes):
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)

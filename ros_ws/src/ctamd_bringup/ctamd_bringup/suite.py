@@ -25,6 +25,18 @@ RECORDED_TOPICS = (
     'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics',
 )
 
+# The suite's reliable topics and their types: the recorder subscribes to them
+# at start, before any node publishes, so a run's first steps are in the bag.
+RELIABLE_TOPIC_TYPES = {
+    'actuator/state': 'ctamd_interfaces/msg/ActuatorState',
+    'actuator/command': 'ctamd_interfaces/msg/ActuatorCommand',
+    'engine/state': 'ctamd_interfaces/msg/EngineState',
+    'engine/command': 'ctamd_interfaces/msg/EngineCommand',
+    'valve_events': 'ctamd_interfaces/msg/ValveEvent',
+    'controller_state': 'ctamd_interfaces/msg/ControllerState',
+    'planned_trajectory': 'ctamd_interfaces/msg/ValveTrajectory',
+}
+
 
 @dataclass(frozen=True)
 class NodeSpec:
@@ -65,8 +77,9 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
         # The engine starts once the planner has its speed grid solved (or cached),
         # so the first events already have plans.
         NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False, ready_log=r'presolve done'),
-        NodeSpec('sim', 'ctamd_sim', 'sim_node'),
-        NodeSpec('driver', 'ctamd_driver', 'driver_node'),
+        # Lock-step starts only once the recorder listens too: no step is lost.
+        NodeSpec('sim', 'ctamd_sim', 'sim_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        NodeSpec('driver', 'ctamd_driver', 'driver_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
     ]
     if profile:
         # The profile player exits when the profile ends: that ends the run.
@@ -111,5 +124,12 @@ def write_run_params(base: str | Path, out: str | Path, *, method: str | None = 
     shared['model_file'] = str(Path(out).resolve())
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out.write_text(yaml.dump(doc, Dumper=_NoAliasDumper, sort_keys=False))
     return out
+
+
+class _NoAliasDumper(yaml.SafeDumper):
+    """rcl's parameter-file parser rejects YAML anchors/aliases: never write them."""
+
+    def ignore_aliases(self, data):
+        return True

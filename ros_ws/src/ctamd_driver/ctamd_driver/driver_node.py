@@ -104,6 +104,8 @@ PARAMS = [
     ('supervisor.landing_timeout_s', _DEF_S.landing_timeout_s, _D, 'missed landing after plan end + this, s'),
     ('supervisor.sensor_nan_steps', _DEF_S.sensor_nan_steps, _I, 'NaN samples in a row before a sensor fault'),
     ('supervisor.stale_timeout_s', _DEF_S.stale_timeout_s, _D, 'no actuator state for this long (wall s): fault'),
+    ('wait_for_subscribers', 1, _I, 'answer the first actuator state only once actuator/command has this many '
+     'subscribers (the sim, plus a recorder that must not miss a step)'),
     ('precharge', _DEF_C.precharge, _B, "ramp the coil to the plan's starting current before it starts"),
     ('precharge_voltage_fraction', _DEF_C.precharge_voltage_fraction, _D, 'pre-charge voltage, fraction of bus'),
     ('latch_confirm_steps', _DEF_C.latch_confirm_steps, _I, 'contact flag steps that end a transition'),
@@ -168,6 +170,7 @@ class DriverNode(Node):
             require_digest_match=bool(g('plans.require_digest_match')), max_speed_rpm=float(g('max_speed_rpm')))
         self.rate = rate
         self.plan_method = str(g('plan_method'))
+        self.wait_subs = int(g('wait_for_subscribers'))
         self.gas_peak = float(g('exhaust_gas_force_peak'))
         self.gas_decay = float(g('exhaust_gas_force_decay'))
         self.decim = int(g('controller_state_decimation'))
@@ -236,6 +239,8 @@ class DriverNode(Node):
                                     f'the {core.n} valves; answering 0 V', throttle_duration_sec=2.0)
             self._publish_cmd(msg, np.zeros(core.n))
             return
+        if self.last_step is None and self.pub_cmd.get_subscription_count() < self.wait_subs:
+            return  # not yet: the sim re-publishes this state until it is answered
         if self.last_step is not None and msg.step <= self.last_step:
             # a re-published state (the sim re-sends state k while it waits for command k): answer it
             # again with the command already computed for k — never run the control step twice

@@ -91,6 +91,8 @@ NODE_PARAMS = (
     ('joint_states_every', 10, 'publish joint_states every N steps (0 = never)', 0, 10 ** 9),
     ('engine_state_every', 1, 'publish engine/state every N steps (0 = never)', 0, 10 ** 9),
     ('diagnostics_period', 1.0, 'wall s between /diagnostics messages', 1e-2, 3600.0),
+    ('wait_for_subscribers', 1, 'lock_step: publish the first state only once actuator/state has this many '
+     'subscribers (the driver, plus a recorder that must not miss a step)', 0, 64),
 )
 
 
@@ -190,7 +192,9 @@ class SimNode(Node):
         self._diag_step = 0
         self.create_timer(self._diag_period, self._on_diagnostics, clock=steady)
 
-        self._publish(sim.measurement)
+        self.wait_subs = gp('wait_for_subscribers').value if self.mode == 'lock_step' else 0
+        if self._subscribers_ready():
+            self._publish(sim.measurement)
         self.get_logger().info(
             f'{self.mode}: {self.n} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
             f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
@@ -315,9 +319,13 @@ class SimNode(Node):
             if now - self._last_wd_step_wall >= self.watchdog_step_period:
                 self._last_wd_step_wall = now
                 self._advance(self._zeros)
-        elif now - self._last_pub_wall >= self.republish_period:
+        elif now - self._last_pub_wall >= self.republish_period and self._subscribers_ready():
             self.c['republished'] += 1
             self._publish(self.sim.measurement)
+
+    def _subscribers_ready(self) -> bool:
+        """Before the first command, hold the first state until every expected subscriber matched."""
+        return self._first_command or self.pub_state.get_subscription_count() >= self.wait_subs
 
     def _on_free_run_tick(self):
         v = self._zeros if self._check_watchdog(time.monotonic()) else self._hold

@@ -1,0 +1,57 @@
+"""Whole-suite runs through the bringup's own supervisor (the main job's code path).
+
+Each test run gets its own ROS_DOMAIN_ID and discovery confined to localhost.
+Plans are cached per pytest session in one folder (CTAMD_TEST_PLAN_CACHE
+overrides it), so the speed grid is solved once.
+"""
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip('rclpy')
+pytest.importorskip('ctamd_interfaces.msg')
+
+from ctamd_bringup.suite import default_params_file  # noqa: E402
+
+GRID = [1500.0, 3000.0, 6000.0]
+
+
+def free_domain() -> int:
+    """A domain id no DDS participant on this machine binds a port of (7400 + 250·D ...)."""
+    ports = set()
+    for f in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            for ln in Path(f).read_text().splitlines()[1:]:
+                ports.add(int(ln.split()[1].rsplit(':', 1)[1], 16))
+        except OSError:
+            pass
+    for i in range(101):
+        d = 1 + (os.getpid() * 7 + 41 * i) % 101
+        if not any(7400 + 250 * d <= p < 7650 + 250 * d for p in ports):
+            return d
+    return 1 + os.getpid() % 101
+
+
+@pytest.fixture(autouse=True)
+def ros_domain(monkeypatch):
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(free_domain()))
+
+
+@pytest.fixture(scope='session')
+def plan_cache(tmp_path_factory):
+    env = os.environ.get('CTAMD_TEST_PLAN_CACHE')
+    return Path(env) if env else tmp_path_factory.mktemp('plan_cache')
+
+
+@pytest.fixture(scope='session')
+def engine_yaml(tmp_path_factory, plan_cache):
+    """The shipped engine YAML with a small speed grid and the session's plan cache."""
+    doc = yaml.safe_load(default_params_file().read_text())
+    doc['planner']['ros__parameters'].update(speed_grid_rpm=list(GRID), cache_dir=str(plan_cache))
+    doc['driver']['ros__parameters']['plans']['prefetch_rpm'] = list(GRID)
+    out = tmp_path_factory.mktemp('engine') / 'engine.yaml'
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
