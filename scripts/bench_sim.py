@@ -83,12 +83,13 @@ def bench_inproc(n_steps, repeats, cfg):
     return out
 
 
-def bench_ros(n_valves, seconds, repeats, substeps, backend='auto'):
+def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
     import rclpy
     import yaml
     from nodeproc import NodeProcess, node_command, ros_env, unique_domain_id
     from ctamd_interfaces.msg import ActuatorCommand, ActuatorState
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
 
     from ctamd_sim.sim_node import LOCKSTEP_QOS
 
@@ -97,6 +98,8 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto'):
         domain = unique_domain_id()
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         params = {'substeps': substeps, 'watchdog_timeout': 30.0, 'backend': backend}
+        if lean:
+            params.update(parameter_services=False, start_type_description_service=False)
         if n_valves == 1:
             params['valves'] = {'names': ['cyl1_intake_a']}
         tmp = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_sim_{os.getpid()}_{n_valves}_{rep}'
@@ -107,7 +110,9 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto'):
                            tmp / 'sim.log', ['--params-file', str(pf)]).start()
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=domain)
-        node = rclpy.create_node('bench_driver', context=ctx)
+        # a lean stand-in driver: no parameter / type-description services in its wait set
+        node = rclpy.create_node('bench_driver', context=ctx, start_parameter_services=False,
+                                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         cmd = ActuatorCommand()

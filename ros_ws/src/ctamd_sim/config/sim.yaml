@@ -12,6 +12,8 @@ sim_node:
     joint_states_every: 10      # publish joint_states every N steps (0 = never)
     engine_state_every: 1       # publish engine/state every N steps (0 = never)
     diagnostics_period: 1.0     # s wall
+    wait_for_subscribers: 1     # lock_step: hold the first state until actuator/state has this many subscribers
+    parameter_services: true    # false: no ros2-param services (leaner executor wait set), read at start-up
     # the engine (ctamd_sim/config.py)
     model_file: ''                      # ctamd_model parameter YAML ('' = ctamd_model's config/actuator.yaml)
     control_dt: 5.0e-05                  # control step, s (the lock-step period; default 20 kHz)

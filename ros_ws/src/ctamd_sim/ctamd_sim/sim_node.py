@@ -93,6 +93,9 @@ NODE_PARAMS = (
     ('diagnostics_period', 1.0, 'wall s between /diagnostics messages', 1e-2, 3600.0),
     ('wait_for_subscribers', 1, 'lock_step: publish the first state only once actuator/state has this many '
      'subscribers (the driver, plus a recorder that must not miss a step)', 0, 64),
+    ('parameter_services', True, 'offer the ROS parameter services (ros2 param); false takes 6 services out '
+     "of the executor's wait set, for speed (read at start-up from the command line / params file)",
+     None, None),
 )
 
 
@@ -393,12 +396,39 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
 
 
+def _params_file_says_lean(argv) -> bool:
+    """parameter_services: false in a --params-file (sim_node, sim or /** section)."""
+    argv = list(argv or [])
+    for i, a in enumerate(argv[:-1]):
+        if a == '--params-file':
+            try:
+                import yaml
+                with open(argv[i + 1]) as fh:
+                    doc = yaml.safe_load(fh) or {}
+            except (OSError, ValueError):
+                return False
+            for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim'):
+                p = ((doc.get(sect) or {}).get('ros__parameters') or {})
+                if p.get('parameter_services') is False:
+                    return True
+    return False
+
+
+def _lean_requested(argv) -> bool:
+    """parameter_services:=false on the command line, or in a --params-file.  Read before the
+    node exists: rclpy starts the parameter services in the Node constructor."""
+    argv = list(argv or [])
+    return (any(a.replace(' ', '').lower() == 'parameter_services:=false' for a in argv)
+            or _params_file_says_lean(argv))
+
+
 def main(args=None):
     rclpy.init(args=args)
     node = None
     rc = 0
     try:
-        node = SimNode()
+        lean = _lean_requested(sys.argv if args is None else args)
+        node = SimNode(start_parameter_services=not lean)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
