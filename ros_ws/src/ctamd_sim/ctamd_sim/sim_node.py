@@ -155,7 +155,7 @@ class SimNode(Node):
         self.es_every = gp('engine_state_every').value
 
         # counters (also in /diagnostics)
-        self.c = dict(commands_accepted=0, rejected_stale_step=0, rejected_bad_shape=0, rejected_bad_names=0,
+        self.c = dict(commands_accepted=0, duplicate_commands=0, rejected_stale_step=0, rejected_bad_shape=0, rejected_bad_names=0,
                       clamped_voltages=0, rejected_engine_commands=0, watchdog_trips=0, republished=0)
         self.watchdog_tripped = False
         self._first_command = False
@@ -284,6 +284,11 @@ class SimNode(Node):
     def _on_command(self, msg):
         if self.mode == 'lock_step':
             k = self.sim.step_index
+            if msg.step == k - 1 and k > 0:
+                # the answer to a state we re-published while the first answer was
+                # on its way: already applied, so a duplicate, not bad input
+                self.c['duplicate_commands'] += 1
+                return
             if msg.step != k:
                 self._reject('rejected_stale_step', f'step {msg.step}, expected {k}')
                 return
