@@ -13,6 +13,6 @@ source scripts/env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # A domain of our own unless the caller chose one (two runs in one domain cross-talk).
 if [ -z "${CTAMD_KEEP_DOMAIN:-}" ]; then
-  export ROS_DOMAIN_ID=$(( 102 + $$ % 100 ))
+  export ROS_DOMAIN_ID=$(( 1 + $$ % 101 ))   # 0-101 are safe on Linux
 fi
 exec ros_ws/install/ctamd_bringup/lib/ctamd_bringup/engine "$@"

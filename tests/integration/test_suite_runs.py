@@ -42,7 +42,11 @@ def test_driver_reports_agree_with_the_bag_analysis(sweep):
     run, _ = sweep
     measured = recompute_events(run)
     pairs = match_events(run.reported, measured)
-    assert len(pairs) == len(run.reported) == len(measured)
+    assert len(pairs) == len(run.reported)                               # every report is in the trace
+    # and every transition in the trace was reported, but those the run's end
+    # cut off before the driver's report (it reports once the valve has settled)
+    unreported = [m for m in measured if all(m is not b for _, b in pairs)]
+    assert all(m.t_start > run.t[-1] - 8e-3 for m in unreported), unreported
     for r, m in pairs:
         assert r.t_5_95 == pytest.approx(m.t_5_95, abs=60e-6)            # one control step
         assert r.landing_velocity == pytest.approx(m.landing_velocity, abs=0.02)

@@ -92,13 +92,21 @@ def analyse(bag: Path, out: Path, params=None, echo=print) -> dict:
     picks = sorted({speeds[0], speeds[-1]}) if speeds else []
     written = [plots.plot_lift_vs_crank(run, out / 'lift_vs_crank.png', picks),
                plots.plot_traces(run, out / 'traces.png', 0, picks[-1] if picks else None),
-               plots.plot_energy_vs_speed({run.path.name: rows}, out / 'energy_vs_speed.png')]
+               plots.plot_energy_vs_speed({run_label(run.path): rows}, out / 'energy_vs_speed.png')]
     echo(f'\nwrote {out / "events.csv"}, {out / "summary.csv"}\nplots: ' + ', '.join(str(p) for p in written))
     return {'run': run, 'events': events, 'measured': measured, 'pairs': pairs, 'summary': rows}
 
 
+def run_label(bag: Path) -> str:
+    """A run's name: the bag folder, or its parent when the folder is just 'bag' (the main job's)."""
+    bag = Path(bag)
+    return bag.parent.name if bag.name == 'bag' else bag.name
+
+
 def compare(a: dict, b: dict, out: Path, echo=print):
-    la, lb = a['run'].path.name, b['run'].path.name
+    la, lb = run_label(a['run'].path), run_label(b['run'].path)
+    if la == lb:
+        la, lb = f'A:{la}', f'B:{lb}'
     echo(f'\n== comparison: {la} vs {lb} ==')
     echo(f'{"rpm":>6} {"E/valve/cyc A":>14} {"B":>8} {"B/A":>6} {"P/engine A":>11} {"B":>8}  [mJ, W]')
     rb = {r['speed_rpm']: r for r in b['summary']}
@@ -125,8 +133,8 @@ def main(argv=None):
     try:
         params = SuiteParams.from_yaml(a.params) if a.params else None
         results = []
-        for bag in a.bags:
-            out = (a.out / bag.name) if (a.out and len(a.bags) > 1) else (a.out or bag / 'analysis')
+        for i, bag in enumerate(a.bags, 1):
+            out = (a.out / f'{i}_{run_label(bag)}') if (a.out and len(a.bags) > 1) else (a.out or bag / 'analysis')
             results.append(analyse(bag, out, params))
         if len(results) == 2:
             compare(*results, a.out or a.bags[0] / 'analysis')
