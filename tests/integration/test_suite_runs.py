@@ -94,12 +94,24 @@ def test_the_bag_opens_in_a_fresh_process_with_only_its_own_definitions(sweep):
     assert all(n == m for n, m in got.values())                          # decoded == indexed
     for topic in ('/actuator/state', '/actuator/command', '/engine/state', '/valve_events'):
         assert got[topic][0] > 0
-    # What was published: one state, one engine state and one command per step
-    # (a re-sent waiting state is answered again), but for the last state,
-    # still waiting for its command when the run stopped.
-    assert got['/actuator/state'][0] - got['/actuator/command'][0] in (0, 1)
-    assert got['/engine/state'][0] == got['/actuator/state'][0]
+    # What was published, by the publishers' own final counters (their logs):
+    # every state the sim sent (re-sends of a state waiting for its command
+    # included) and every command the driver sent is in the bag, no more.
+    logs = bag.parent / 'logs'
+    sim = _final_counters(logs / 'sim.log', 'sim_node')
+    drv = _final_counters(logs / 'driver.log', 'driver_node')
+    assert got['/actuator/state'][0] == sim['states_published']
+    assert got['/engine/state'][0] == sim['states_published']
+    assert got['/actuator/command'][0] == drv['commands_published']
+    assert got['/valve_events'][0] == drv['events']
     assert got['/valve_events'][0] == len(run.reported)
+
+
+def _final_counters(log: Path, node: str) -> dict:
+    """The counters a node prints when it stops: '[node] final: k=v k=v ...'."""
+    line = [ln for ln in log.read_text().splitlines() if f'[{node}] final:' in ln][-1]
+    pairs = (kv.split('=', 1) for kv in line.split('final:')[1].split() if '=' in kv)
+    return {k: int(v) for k, v in pairs if v.isdigit()}
 
 
 def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp_path, engine_yaml):

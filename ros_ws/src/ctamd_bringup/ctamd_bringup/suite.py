@@ -89,9 +89,10 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
 
 
 def stop_order(nodes: list[NodeSpec]) -> list[NodeSpec]:
-    """Stop the sources first and the recorder last, so the bag gets everything."""
-    rec = [n for n in nodes if n.executable == 'recorder']
-    return [n for n in reversed(nodes) if n.executable != 'recorder'] + rec
+    """The lock-step source (the sim) first, so nothing new is sent while the
+    others stop; the recorder last, so the bag gets everything sent."""
+    rank = {'sim_node': 0, 'recorder': 2}
+    return sorted(reversed(nodes), key=lambda n: rank.get(n.executable, 1))
 
 
 def default_params_file() -> Path:

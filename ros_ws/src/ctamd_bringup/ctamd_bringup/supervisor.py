@@ -163,11 +163,15 @@ class Supervisor:
         m.reported = True
         return m.proc.returncode
 
-    def stop(self, order: list[NodeSpec] | None = None) -> dict[str, int]:
+    def stop(self, order: list[NodeSpec] | None = None, settle: float = 0.5) -> dict[str, int]:
+        """Stop nodes in order, pausing ``settle`` s after each so what it sent last is delivered."""
         codes = {}
         for spec in order or list(reversed(self.nodes)):
             if spec.name in self.procs:
+                running = self.procs[spec.name].proc.poll() is None
                 codes[spec.name] = self.stop_node(spec.name)
+                if running:
+                    time.sleep(settle)
         return codes
 
     def __enter__(self):

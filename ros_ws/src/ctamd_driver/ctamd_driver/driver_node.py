@@ -181,7 +181,7 @@ class DriverNode(Node):
         self.engine: EngineInput | None = None
         self._pending_cmd = None
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.stats = dict(states=0, rejected_states=0, step_gaps=0, duplicate_states=0, old_states=0, commands=0,
+        self.stats = dict(commands_published=0, states=0, rejected_states=0, step_gaps=0, duplicate_states=0, old_states=0, commands=0,
                           events=0, events_out_of_limits=0, plan_requests=0, plans_accepted=0, plan_errors=0)
         self._last_cmd = None
         self.last_step = None
@@ -246,7 +246,7 @@ class DriverNode(Node):
             # again with the command already computed for k — never run the control step twice
             if msg.step == self.last_step and self._last_cmd is not None:
                 self.stats['duplicate_states'] += 1
-                self.pub_cmd.publish(self._last_cmd)
+                self._send(self._last_cmd)
             else:
                 self.stats['old_states'] += 1
             return
@@ -279,6 +279,10 @@ class DriverNode(Node):
         self._cb_time_max = max(self._cb_time_max, dt_cb)
         self._cb_time_sum += dt_cb
 
+    def _send(self, cmd):
+        self.stats['commands_published'] += 1
+        self.pub_cmd.publish(cmd)
+
     def _publish_cmd(self, state_msg, v):
         cmd = ActuatorCommand()
         cmd.header.stamp = state_msg.header.stamp
@@ -286,7 +290,7 @@ class DriverNode(Node):
         cmd.step = state_msg.step
         cmd.valve_names = self.names
         cmd.voltage = _arr(v)
-        self.pub_cmd.publish(cmd)
+        self._send(cmd)
         self._last_cmd = cmd
         self.stats['commands'] += 1
 
@@ -440,7 +444,7 @@ class DriverNode(Node):
             cmd.step = int(self.last_step or 0)
             cmd.valve_names = self.names
             cmd.voltage = _arr(core.zero_command())
-            self.pub_cmd.publish(cmd)
+            self._send(cmd)
 
     def _diag_tick(self):
         now = time.monotonic()
@@ -491,6 +495,8 @@ def main(args=None):
         pass
     finally:
         if node is not None:
+            # The final counters (the last /diagnostics may be up to a period old).
+            print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
 

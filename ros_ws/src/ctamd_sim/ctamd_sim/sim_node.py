@@ -155,7 +155,7 @@ class SimNode(Node):
         self.es_every = gp('engine_state_every').value
 
         # counters (also in /diagnostics)
-        self.c = dict(commands_accepted=0, duplicate_commands=0, rejected_stale_step=0, rejected_bad_shape=0, rejected_bad_names=0,
+        self.c = dict(states_published=0, commands_accepted=0, duplicate_commands=0, rejected_stale_step=0, rejected_bad_shape=0, rejected_bad_names=0,
                       clamped_voltages=0, rejected_engine_commands=0, watchdog_trips=0, republished=0)
         self.watchdog_tripped = False
         self._first_command = False
@@ -241,6 +241,7 @@ class SimNode(Node):
         self._clk.clock = stamp
         self.pub_clock.publish(self._clk)
         self.pub_state.publish(st)
+        self.c['states_published'] += 1
         if self.js_every and k % self.js_every == 0:
             js = self._js
             js.header.stamp = stamp
@@ -442,6 +443,9 @@ def main(args=None):
         rc = 2
     finally:
         if node is not None:
+            # The final counters (the last /diagnostics may be up to a period old).
+            print(f'[sim_node] final: step {node.sim.step_index} ' + ' '.join(f'{k}={v}' for k, v in node.c.items()),
+                  flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return rc
