@@ -117,7 +117,13 @@ def write_run_params(base: str | Path, out: str | Path, *, method: str | None = 
     if topology:
         shared.setdefault('model', {}).setdefault('drive', {})['topology'] = topology
     if method:
-        doc.setdefault('driver', {}).setdefault('ros__parameters', {})['plan_method'] = method
+        drv = doc.setdefault('driver', {}).setdefault('ros__parameters', {})
+        drv['plan_method'] = method
+        if method == 'baseline':
+            # The cubic comes to rest exactly at the contact, so the valve creeps
+            # onto it on the weak cogging there: allow 5 ms, not 1 ms, after the
+            # plan's end before the supervisor calls it a missed landing.
+            drv.setdefault('supervisor', {}).setdefault('landing_timeout_s', 5.0e-3)
     if initial_rpm:
         sim = doc.setdefault('sim', {}).setdefault('ros__parameters', {})
         sim.setdefault('crank', {})['initial_speed_rpm'] = float(initial_rpm)
