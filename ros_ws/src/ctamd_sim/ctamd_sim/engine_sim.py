@@ -399,11 +399,37 @@ class EngineSim:
         self._codes = f.codes()
         return new
 
+    def _kernel_loop(self, arrays, sig, cond, cond_a, t0, h, nsub, limit, oc, retrip):
+        """Run the compiled sub-steps; located events and over-current trips go back through
+        Python.  ``retrip()`` gives new (V2, cb2, cc2, sig_a, sig) after a trip.  Returns V2."""
+        run_substeps, STATUS_DONE, STATUS_EVENTS = self._krun, 0, 1
+        plant, f = self.plant, self.faults
+        V2, cb2, cc2, sig_a = arrays
+        ev, q, w = self._kev, self._kq, self._kw
+        j = 0
+        while j < nsub:
+            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
+                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
+                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
+                                     plant.e_clamp)
+            if status == STATUS_DONE:
+                break
+            if status == STATUS_EVENTS:
+                t = t0 + j * h
+                for i in np.flatnonzero(ev).tolist():
+                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
+                    plant.e_ohmic[i] += plant.R * w[i]
+                    plant.e_bus[i] += cb2[j, i] * q[i]
+                    plant.e_clamp[i] += cc2[j, i] * q[i]
+            if self._trip_check(limit, oc) is not None:     # STATUS_CHECK_TRIP, or after events
+                V2, cb2, cc2, sig_a, sig = retrip()
+            j += 1
+        return V2
+
     def _step_compiled_zoh(self, voltage, oc, cond, t0, h, nsub, limit):
         """numba backend, averaged voltage: drive and sub-steps compiled, events/trips in Python."""
-        drive_zoh, run_substeps = self._kdrive, self._krun
-        STATUS_DONE, STATUS_EVENTS = 0, 1
-        plant, drive, f = self.plant, self.drive, self.faults
+        drive_zoh = self._kdrive
+        drive, f = self.drive, self.faults
         n = self.n_valves
         v = np.ascontiguousarray(voltage, dtype=np.float64)
         if v.shape != (n,):
@@ -423,36 +449,19 @@ class EngineSim:
             self.counters['clamped_commands'] += nclamp
             drive.clamped_total += nclamp
         cond_a = self._kones if cond is None else cond
-        ev, q, w = self._kev, self._kq, self._kw
         sig = sig_a if (drive.unipolar or f.tripped.any()) else None
-        j = 0
-        while j < nsub:
-            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
-                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
-                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
-                                     plant.e_clamp)
-            if status == STATUS_DONE:
-                break
-            if status == STATUS_EVENTS:
-                t = t0 + j * h
-                for i in np.flatnonzero(ev).tolist():
-                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
-                    plant.e_ohmic[i] += plant.R * w[i]
-                    plant.e_bus[i] += cb2[j, i] * q[i]
-                    plant.e_clamp[i] += cc2[j, i] * q[i]
-            if self._trip_check(limit, oc) is not None:     # STATUS_CHECK_TRIP, or after events
-                V2, cb2, cc2, sig_a = (np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n)),
-                                       np.empty(n))
-                drive_zoh(v, *dargs[:11], V2, cb2, cc2, sig_a)
-                sig = sig_a
-            j += 1
+
+        def retrip():   # an over-current trip changed the drive: recompute its outputs
+            arrays = (np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n)), np.empty(n))
+            drive_zoh(v, *dargs[:11], *arrays)
+            return (*arrays, arrays[3])
+
+        V2 = self._kernel_loop((V2, cb2, cc2, sig_a), sig, cond, cond_a, t0, h, nsub, limit, oc, retrip)
         return V2[0].copy()
 
     def _step_compiled(self, v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit):
         """The numba backend's sub-step loop; events and trips go back through Python."""
-        run_substeps = self._krun
-        STATUS_DONE, STATUS_EVENTS = 0, 1
-        plant, drive, f = self.plant, self.drive, self.faults
+        drive, f = self.drive, self.faults
         n = self.n_valves
 
         def rows(a, fill):
@@ -463,28 +472,16 @@ class EngineSim:
         V2, cb2, cc2 = rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0)
         sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
         cond_a = self._kones if cond is None else cond
-        ev, q, w = self._kev, self._kq, self._kw
-        j = 0
-        while j < nsub:
-            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
-                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
-                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
-                                     plant.e_clamp)
-            if status == STATUS_DONE:
-                break
-            if status == STATUS_EVENTS:
-                t = t0 + j * h
-                for i in np.flatnonzero(ev).tolist():
-                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
-                    plant.e_ohmic[i] += plant.R * w[i]
-                    plant.e_bus[i] += cb2[j, i] * q[i]
-                    plant.e_clamp[i] += cc2[j, i] * q[i]
-            if self._trip_check(limit, oc) is not None:
-                V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, self.dt, nsub)
-                V2, cb2, cc2 = rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0)
-                sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
-            j += 1
-        return V
+        out = {'V': V}
+
+        def retrip():   # an over-current trip changed the drive: recompute its outputs
+            V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, self.dt, nsub)
+            out['V'] = V
+            sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
+            return rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0), sig_a, sig
+
+        self._kernel_loop((V2, cb2, cc2, sig_a), sig, cond, cond_a, t0, h, nsub, limit, oc, retrip)
+        return out['V']
 
     def run(self, voltages) -> list:
         """Step through a (steps, n_valves) voltage array; returns the Measurements."""
