@@ -493,6 +493,11 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # Ctrl-C shuts the context down under a running callback, whose next
+        # publish then raises: that is the shutdown, not a failure.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             # The final counters (the last /diagnostics may be up to a period old).

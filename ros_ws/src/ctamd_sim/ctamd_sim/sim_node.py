@@ -441,6 +441,11 @@ def main(args=None):
     except ParameterError as e:
         print(f'sim_node: bad parameter: {e}', file=sys.stderr)
         rc = 2
+    except Exception:  # noqa: BLE001
+        # Ctrl-C shuts the context down under a running callback, whose next
+        # publish then raises: that is the shutdown, not a failure.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             # The final counters (the last /diagnostics may be up to a period old).
