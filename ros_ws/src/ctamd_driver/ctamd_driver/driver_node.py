@@ -52,7 +52,9 @@ from .plans import Plan, PlanError
 from .supervisor import SupervisorParams
 from .timing import TimingParams
 
-LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+# One command is in flight at a time, but a recorder may lag: a reliable
+# writer drops what its history no longer holds, so keep 2000 steps.
+LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2000,
                           durability=DurabilityPolicy.VOLATILE)
 EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
                         durability=DurabilityPolicy.VOLATILE)

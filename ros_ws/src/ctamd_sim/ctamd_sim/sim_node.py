@@ -72,7 +72,10 @@ from . import config as simcfg
 from .engine_sim import EngineSim
 from .faults import FAULT_NAMES, FAULT_NONE
 
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# Lock-step needs only one message in flight, but a recorder may lag: a
+# reliable writer drops what its history no longer holds, so keep 2000 steps
+# (0.1 s simulated, seconds of wall time) for a slow reader to catch up.
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
