@@ -50,21 +50,12 @@ from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig  # 
 
 
 def _harness():
-    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id): wherever they live now."""
-    tests = REPO / 'tests'
-    cands = [tests / 'nodeproc.py', *sorted(tests.glob('*/nodeproc.py')), tests / 'conftest.py',
-             *sorted(tests.glob('*/conftest.py'))]
-    for path in cands:
-        if path.is_file() and 'class NodeProcess' in path.read_text(errors='replace'):
-            if 'nodeproc' in sys.modules and getattr(sys.modules['nodeproc'], 'NodeProcess', None):
-                return sys.modules['nodeproc']
-            spec = importlib.util.spec_from_file_location('nodeproc', path)
-            mod = importlib.util.module_from_spec(spec)
-            sys.modules['nodeproc'] = mod
-            spec.loader.exec_module(mod)
-            return mod
-    raise ImportError('no process harness (class NodeProcess) in tests/nodeproc.py, tests/*/nodeproc.py '
-                      'or tests/*/conftest.py')
+    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id) in tests/sim/nodeproc.py."""
+    if 'nodeproc' not in sys.modules:
+        spec = importlib.util.spec_from_file_location('nodeproc', REPO / 'tests' / 'sim' / 'nodeproc.py')
+        sys.modules['nodeproc'] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(sys.modules['nodeproc'])
+    return sys.modules['nodeproc']
 
 
 def pct(values, q):
