@@ -13,7 +13,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,9 +111,6 @@ class Supervisor:
         self.echo(f'[supervisor] started {spec.name} (pid {proc.pid})')
         return self.procs[spec.name]
 
-    def pid(self, name: str) -> int:
-        return self.procs[name].proc.pid
-
     def exited(self) -> dict[str, int]:
         """Nodes that have exited so far: name → return code (each reported once)."""
         gone = {}
@@ -187,8 +183,3 @@ def _tail(path: Path | None, n: int = 8) -> str:
         return ''
     lines = path.read_text(errors='replace').splitlines()[-n:]
     return '\n'.join('    ' + line for line in lines)
-
-
-def die(msg: str, code: int = 2):
-    print(msg, file=sys.stderr)
-    raise SystemExit(code)
