@@ -236,4 +236,5 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     assert diag.get('old_states') == '0', diag
     assert diag.get('faults') == 'OK', diag
     assert diag.get('core.rejected_speed_commands') == '1', diag
-    assert rc_drv == 0, f'driver did not exit cleanly on SIGINT (rc {rc_drv})'
+    assert rc_drv == 0, (f'driver did not exit cleanly on SIGINT (rc {rc_drv}); its log ends:\n'
+                         + procs.started[1].text()[-3000:])

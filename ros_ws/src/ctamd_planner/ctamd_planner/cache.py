@@ -216,12 +216,13 @@ class PlanCache:
         with self._lock:
             return sorted(self._family_entries(self.family(prob, method)).values(), key=lambda e: e.rpm)
 
-    def nearest(self, prob: Problem, method: str, usable=lambda e: True) -> Entry | None:
-        """The entry at the speed nearest (in log speed) to prob.rpm, other than prob.rpm itself."""
+    def nearest(self, prob: Problem, method: str, usable=lambda e: True, same_speed: bool = False) -> Entry | None:
+        """The entry at the speed nearest (in log speed) to prob.rpm; other than prob.rpm itself
+        unless ``same_speed`` (a related problem's entry at this speed is the best start)."""
         tag = rpm_tag(prob.rpm)
         best, dist = None, math.inf
         for e in self.entries(prob, method):
-            if rpm_tag(e.rpm) == tag or not usable(e):
+            if (rpm_tag(e.rpm) == tag and not same_speed) or not usable(e):
                 continue
             d = abs(math.log(e.rpm / prob.rpm))
             if d < dist:

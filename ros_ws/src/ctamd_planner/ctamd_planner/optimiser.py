@@ -126,34 +126,42 @@ class BernsteinShape:
     def current(self, x):
         """(current on the grid, second-half scale a, Profile)."""
         g = self.g
+        gas = g.prob.gas_force_peak > 0
         m1, m2 = self.parts(x)
         kw = g.kf * self.sign
         w1 = g.cumwork(kw * m1)[g.i_far]
         w2 = g.cumwork(kw * m2)[g.i_far]
-        # A gas force depends on time, which is not known yet: start without it
-        # and let the passes below converge the fixed point on t(θ).
+        # A gas force depends on time, which is not known yet: the first motion
+        # runs without it, the passes below converge the fixed point on t(θ).
         ext = np.zeros_like(g.theta)
         need = g.required_far_work(0.0)
         a = (need - w1) / w2 if w2 != 0 else -1.0
         if a < 0:
             return self.sign * m1, a, None
-        cur = self.sign * (m1 + a * m2)
         # The passes only need the speed along the path (and the time, for the
         # gas force): the full evaluation with voltages and metrics runs once, last.
-        om2, omega, t, dt = self._motion(cur, ext)
+        om2, omega, t, dt = self._motion(self.sign * (m1 + a * m2), ext)
+        if gas:
+            # The gas work at the first times, counted in the scale before the
+            # first limited pass: braking for the far-hump energy without it
+            # stalls the valve short of the hump.
+            ext = g.ext_torque(t)
+            need = g.required_far_work(g.cumwork(ext)[g.i_far])
+            a = (need - w1) / w2
+            if a < 0:
+                return self.sign * m1, a, None
         # Fixed point: slew-limit the shape with the last speed profile, then
         # correct the brake scale for the work the limiter took away (and, with
-        # a gas force, for the gas work at the new times).  The last current
-        # is the one built with the last scale, so its profile is consistent.
-        passes = self.passes if g.prob.gas_force_peak <= 0 else 4 * self.passes
-        for _ in range(passes):
-            if np.any(om2[1:] <= 0.0) or not np.isfinite(t[-1]):
-                break
-            if g.prob.gas_force_peak > 0:
+        # a gas force, for the gas work at the new times).  The passes go on
+        # through a stall: the slew limiter holds the current where ω = 0, and
+        # t = ∞ past a stall means no gas work there (it has decayed), so the
+        # next scale corrects it; the last profile decides.
+        passes = 4 * self.passes if gas else self.passes
+        for k in range(passes):
+            if gas and k:
                 ext = g.ext_torque(t)
                 need = g.required_far_work(g.cumwork(ext)[g.i_far])
-            m = self.slew_limit(m1 + a * m2, omega)
-            cur = self.sign * m
+            cur = self.sign * self.slew_limit(m1 + a * m2, omega)
             da = (need - g.cumwork(g.kf * cur)[g.i_far]) / w2
             om2, omega, t, dt = self._motion(cur, ext)
             if abs(da) <= 1e-6 * max(a, 1e-3):

@@ -33,7 +33,7 @@ contact with the current already back at zero: past the far hump I = 0.
 
 An external torque (the exhaust gas force at opening, F(t) = F_peak·e^(−t/τ)
 opposing the motion, torque F·r) depends on time, and time on the path: it is
-resolved by a fixed-point iteration on t(θ) (3–6 passes converge to < 1e-9 s).
+resolved by a fixed-point iteration on t(θ) (it contracts by ~0.3 per pass).
 """
 from __future__ import annotations
 
@@ -268,8 +268,10 @@ class PhaseGrid:
         """
         current = np.asarray(current, dtype=float)
         if ext is None:
+            # from the full gas force everywhere the iteration contracts by ~0.3 per
+            # pass (it may stall the valve on the way): ~20 passes reach 1e-9 N·m
             ext = self.ext_torque(np.zeros_like(self.theta))
-            iters = 8 if self.prob.gas_force_peak > 0 else 1
+            iters = 64 if self.prob.gas_force_peak > 0 else 1
         else:
             iters = 1
         for _ in range(iters):
@@ -277,8 +279,10 @@ class PhaseGrid:
             om2 = self.omega2_of(current, w_ext)
             omega = np.sqrt(np.maximum(om2, 0.0))
             t, dt = self.times(omega)
-            if self.prob.gas_force_peak <= 0 or not np.isfinite(t[-1]):
+            if self.prob.gas_force_peak <= 0:
                 break
+            # a stalled pass is no verdict: t = ∞ past the stall only drops the
+            # (decayed) gas there, and the next pass may well cross the hump
             new = self.ext_torque(t)
             if np.max(np.abs(new - ext)) < 1e-9:
                 ext = new

@@ -31,6 +31,7 @@ class Plan:
     wall_time: float = 0.0
     reference_gap: float = float('nan')
     extra: dict = field(default_factory=dict)
+    ext_torque: np.ndarray | None = None     # N·m along +θ at the nodes (gas), None = none
 
     # -- metrics -------------------------------------------------------------
     def metrics(self) -> dict:
@@ -75,7 +76,8 @@ class Plan:
         cur = np.interp(ts, self.t, self.current)
         volt = np.interp(ts, self.t, self.voltage)
         a = self.problem.suite.actuator
-        al = (cogging_torque(a, th) + torque_factor(a, th) * cur) / a.J_eq
+        ext = 0.0 if self.ext_torque is None else np.interp(ts, self.t, self.ext_torque)
+        al = (cogging_torque(a, th) + torque_factor(a, th) * cur + ext) / a.J_eq
         return {'time': ts, 'theta_m': th, 'omega_m': om, 'alpha_m': al, 'lift': lift(a, th),
                 'current': cur, 'voltage': volt, 'sample_period': dt}
 
@@ -85,15 +87,19 @@ def supply_energy(p: Problem, t, current, voltage) -> float:
 
     H-bridge and asymmetric half-bridge are regenerative: ∫V·I dt.  A single
     low-side switch applies +Vbus (on) or −Vclamp (off) in the current's sense;
-    at duty d the bus gives d·Vbus·|I| and nothing comes back.
+    at duty d the bus gives d·Vbus·|I| and nothing comes back.  The coil is
+    charged to the start current before t = 0 while the contact holds the
+    valve: that ½·L·I₀² comes from the bus too (its ramp's R·I² is not counted,
+    as in the ohmic loss).
     """
     dr = p.suite.drive
     t, current, voltage = map(np.asarray, (t, current, voltage))
+    stored = 0.5 * p.suite.actuator.L * float(current[0]) ** 2
     if dr.topology != 'single_switch':
-        return float(np.trapezoid(voltage * current, t))
+        return float(np.trapezoid(voltage * current, t)) + stored
     s = np.sign(current)
     d = np.clip((s * voltage + dr.clamp_voltage) / (dr.bus_voltage + dr.clamp_voltage), 0.0, 1.0)
-    return float(np.trapezoid(d * dr.bus_voltage * np.abs(current), t))
+    return float(np.trapezoid(d * dr.bus_voltage * np.abs(current), t)) + stored
 
 
 def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, **kw) -> Plan:
@@ -101,4 +107,4 @@ def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, **kw) -> Plan
     om = grid.d * prof.omega
     alpha = (cogging_torque(a, prof.theta) + grid.kf * prof.current + prof.ext_torque) / a.J_eq
     return Plan(method, grid.prob, prof.t.copy(), prof.theta.copy(), om, alpha, prof.current.copy(),
-                prof.voltage.copy(), **kw)
+                prof.voltage.copy(), ext_torque=prof.ext_torque.copy(), **kw)

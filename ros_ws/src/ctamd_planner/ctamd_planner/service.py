@@ -484,7 +484,7 @@ class PlannerService:
             nb = self.cache.nearest(prob, 'nelder_mead', lambda en: en.x is not None and en.status == 'ok')
             if nb is None and prob.key() != self._nominal_of(prob).key():
                 nb = self.cache.nearest(self._nominal_of(prob), 'nelder_mead',
-                                        lambda en: en.x is not None and en.status == 'ok')
+                                        lambda en: en.x is not None and en.status == 'ok', same_speed=True)
             if nb is not None:
                 x0, src = nb.x, f'{nb.rpm:g} rpm'
         budget = int(self.cfg.max_evaluations)

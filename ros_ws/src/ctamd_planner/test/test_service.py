@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from ctamd_model import SuiteParams
+from ctamd_model import SuiteParams, lift
 from ctamd_model.metrics import t_5_95
 from ctamd_planner import service as service_mod
 from ctamd_planner.cache import Entry, PlanCache
@@ -21,6 +21,7 @@ from ctamd_planner.phase_plane import Problem
 from ctamd_planner.reference import ReferenceResult
 from ctamd_planner.service import (PlannerService, PlanRequest, ServiceConfig, SolveAborted, SolveScheduler,
                                    check_samples)
+from sim import simulate_voltage
 
 BUDGET = 1200
 NAN, INF = float('nan'), float('inf')
@@ -209,16 +210,34 @@ def test_closing(solved, cache_dir):
     assert s.metrics['ohmic_loss'] == pytest.approx(solved[1].metrics['ohmic_loss'], rel=0.05)
 
 
-@pytest.mark.xfail(strict=False, reason='Nelder–Mead with a gas force stalls for every x (even 20 N): the shape '
-                   'solves the brake scale without the gas work, the gas then stalls the valve and current() stops '
-                   'its fixed-point passes at the stall; needs a fix in optimiser.py (reported)')
 def test_exhaust_gas_force_is_planned_for(solved, cache_dir):
     svc, log = make(cache_dir)
     s = svc.plan(PlanRequest(3000.0, 'exhaust', 'open', gas_force_peak=150.0))
-    assert s.job.problem.gas_force_peak == 150.0 and not s.from_cache
+    prob = s.job.problem
+    assert prob.gas_force_peak == 150.0 and not s.from_cache
     assert any('warm start from 3000 rpm' in m for m in log)     # from the nominal family
-    valid_trajectory(s.samples, s.job.problem)
-    assert s.metrics['ohmic_loss'] > solved[1].metrics['ohmic_loss']
+    valid_trajectory(s.samples, prob)
+    m = s.metrics
+    assert m['ohmic_loss'] > solved[1].metrics['ohmic_loss']
+    assert m['supply_energy'] > m['ohmic_loss']                  # the coil does the work against the gas
+    # the planned voltage, forward-simulated against the gas force, opens the valve as planned
+    a = prob.suite.actuator
+    smp = s.samples
+    sol = simulate_voltage(a, smp['time'], smp['voltage'], smp['theta_m'][0], smp['current'][0],
+                           1.05 * smp['time'][-1],
+                           ext=lambda t: -prob.gas_force_peak * math.exp(-t / prob.gas_force_decay) * a.r)
+    ts = np.linspace(0.0, sol.t[-1], 20001)
+    th, om, _ = sol.sol(ts)
+    x = lift(a, th)
+    assert np.max(np.abs(x - np.interp(ts, smp['time'], smp['lift']))) < 2e-4
+    assert float(t_5_95(ts, x, a.full_lift)) == pytest.approx(m['t_5_95'], rel=1e-2)
+    k = np.nonzero(th >= a.theta_m_stop)[0]
+    assert k.size and 0.0 < a.r * om[k[0]] <= prob.suite.limits.landing_velocity_max
+    # without the planned-for gas force the same voltage would overshoot: the gas is really in the plan
+    free = simulate_voltage(a, smp['time'], smp['voltage'], smp['theta_m'][0], smp['current'][0],
+                            smp['time'][-1])
+    assert np.max(np.abs(lift(a, free.sol(ts[ts <= free.t[-1]])[0]) - np.interp(
+        ts[ts <= free.t[-1]], smp['time'], smp['lift']))) > 1e-3
 
 
 # -- baseline --------------------------------------------------------------------------
