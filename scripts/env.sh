@@ -10,7 +10,9 @@
 #   * ros_ws/install/setup.bash (PYTHONPATH, LD_LIBRARY_PATH of the generated
 #     interface libraries, AMENT_PREFIX_PATH of the workspace packages);
 #   * RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-#     (never let discovery leave this machine) and ROS_DOMAIN_ID=0 if unset.
+#     (never let discovery leave this machine); ROS_DOMAIN_ID is left as it is
+#     (unset, a node uses domain 0; scripts/test.sh and run_engine.sh pick a
+#     free domain of their own unless it is set).
 # Safe under `set -u`/`set -e` callers; returns non-zero if nothing was found.
 
 _ctamd_had_u=0
@@ -71,8 +73,6 @@ if [ "$_ctamd_rc" = 0 ]; then
     echo "[env] ros_ws is not built yet (run bash scripts/setup.sh); only the base ROS packages are available" >&2
   fi
   export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-  : "${ROS_DOMAIN_ID:=0}"
-  export ROS_DOMAIN_ID
 fi
 
 unset -f _ctamd_prepend

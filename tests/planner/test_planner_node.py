@@ -267,8 +267,9 @@ def test_model_from_a_ros_params_file_and_bad_parameters(have_ros, tmp_path):
         assert r.trajectory.params_digest == digest
     finally:
         c.close()
-        assert proc.stop() == 0
-    # a bad parameter: a clear message and exit code 1, no hang
+        rc = proc.stop()
+        assert rc == 0, f'planner exit code {rc} on SIGINT; its log:\n{proc.log()[-3000:]}'
+    # a bad parameter: a clear message and exit code 2, no hang
     bad = NodeProcess([str(have_ros)], ros_env(domain), tmp_path / 'bad.log',
                       ros_args=['-p', 'method:=simplex', '-p', 'presolve:=false'])
     bad.start()
@@ -276,4 +277,4 @@ def test_model_from_a_ros_params_file_and_bad_parameters(have_ros, tmp_path):
         bad.proc.wait(30.0)
     finally:
         rc = bad.stop()
-    assert rc == 1 and 'method must be one of' in bad.log()
+    assert rc == 2 and 'method must be one of' in bad.log(), (rc, bad.log()[-3000:])

@@ -10,6 +10,7 @@
   <exec_depend>ctamd_model</exec_depend>
   <exec_depend>ctamd_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ctamd_runtime</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from ctamd_interfaces.msg import EngineCommand
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ctamd_runtime.run import run_node
 
 from .profile import ProfileError, SpeedProfile
 
@@ -61,23 +60,8 @@ class ProfilePlayer(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ProfilePlayer()
-        while rclpy.ok() and not node.finished:
-            rclpy.spin_once(node, timeout_sec=0.5)
-    except ProfileError as e:
-        print(f'speed_profile: {e}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(ProfilePlayer, name='speed_profile', args=args, config_errors=(ProfileError,),
+                    finished=lambda node: node.finished)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -17,15 +17,17 @@ import importlib
 from datetime import datetime
 from pathlib import Path
 
+import sys
+
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 import yaml
 from ctamd_model import ParameterError, SuiteParams
+from ctamd_runtime.run import run_node
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .suite import RECORDED_TOPICS, RELIABLE_TOPIC_TYPES
@@ -130,19 +132,7 @@ class Recorder(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+    return run_node(Recorder, name='recorder', args=args, config_errors=(ValueError,), on_exit=Recorder.close)
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

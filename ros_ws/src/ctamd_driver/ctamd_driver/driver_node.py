@@ -30,12 +30,12 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-import rclpy
+import sys
+
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,6 +45,7 @@ from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerStat
                                   ValveEvent)
 from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import SuiteParams
+from ctamd_runtime.run import run_node
 
 from .controller import ControllerGains
 from .driver_core import DriverConfig, DriverCore, EngineInput
@@ -487,26 +488,13 @@ class DriverNode(Node):
         self.pub_diag.publish(arr)
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001
-        # Ctrl-C shuts the context down under a running callback, whose next
-        # publish then raises: that is the shutdown, not a failure.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            # The final counters (the last /diagnostics may be up to a period old).
-            print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+def _final_counters(node: DriverNode):
+    # the last /diagnostics may be up to a period old
+    print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
 
+
+def main(args=None):
+    return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_exit=_final_counters)
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

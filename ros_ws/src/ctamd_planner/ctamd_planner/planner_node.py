@@ -25,17 +25,16 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ctamd_interfaces.msg import ValveTrajectory
 from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import ParameterError, SuiteParams
+from ctamd_runtime.run import run_node
 
 from .cache import PlanCache, default_cache_dir, planner_version
 from .errors import INTERNAL_ERROR, SUCCESS, PlannerError, SolverFailed
@@ -341,35 +340,22 @@ def _describe(req) -> str:
         return '?'
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    executor = None
-    rc = 0
-    try:
-        node = PlannerNode()
-        executor = MultiThreadedExecutor(num_threads=node.executor_threads)
-        executor.add_node(node)
-        node.start()
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterError, ParameterException) as e:
-        print(f'[planner] configuration error: {e}', file=sys.stderr)
-        rc = 1
-    finally:
-        if node is not None:
-            node.close()
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            # rclpy 7.1.6's Executor.shutdown does not wait for running callbacks: destroying the
-            # node under a callback still sending its response can crash, so wait for them here
-            node.wait_idle(3.0)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+def _make_node() -> PlannerNode:
+    node = PlannerNode()
+    node.start()
+    return node
 
+
+def _on_exit(node: PlannerNode):
+    # rclpy 7.1.6's Executor.shutdown does not wait for running callbacks: destroying the
+    # node under a callback still sending its response can crash, so wait for them here
+    node.wait_idle(3.0)
+
+
+def main(args=None):
+    return run_node(_make_node, name='planner', args=args, config_errors=(ValueError, ParameterError),
+                    make_executor=lambda node: MultiThreadedExecutor(num_threads=node.executor_threads),
+                    on_stop=PlannerNode.close, on_exit=_on_exit)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -7,9 +7,10 @@ Solved with scipy SLSQP (the default, no extra dependency) with ANALYTIC
 gradients of the loss, the 5–95 % and total times, ω² at every node (the valve
 must not stop), the hump-crossing energy (an exact linear equality) and the
 one-sided terminal voltage at every node; the current limit and the one sign
-are variable bounds.  With a gas force the external torque depends on time:
-the gradients then treat it as frozen at the current iterate (a quasi-Newton
-outer fixed point).
+are variable bounds.  With a gas force the external torque depends on time,
+and time on the path: its sensitivity enters the gradients through a forward
+recursion along the path (``_gas_sensitivity``); treating the gas as frozen
+made SLSQP fail on every gas problem.
 
 The problem is non-convex: from a naive start SLSQP finds poorer local
 minima (we saw 0.70 J at 6000 rpm against 0.51 J).  So the reference is run
@@ -68,6 +69,8 @@ class _Transcription:
             self.nev += 1
             cur = self.P @ x
             if self.g.prob.gas_force_peak > 0:
+                # the gas fixed point, converged from scratch: from the last
+                # iterate's gas torque SLSQP's line searches failed more often
                 p = self.g.evaluate(cur)
                 self.ext = p.ext_torque
             else:
@@ -79,9 +82,12 @@ class _Transcription:
     def _grads(self, p: Profile, x):
         g, a = self.g, self.g.a
         om = p.omega
-        safe = np.where(om > 1e-9, om, np.inf)
-        dom = self.CW / (a.J_eq * safe)[:, None]      # ∂ω/∂x
-        dom[0] = 0.0
+        if g.prob.gas_force_peak > 0:
+            dwext, dom = self._gas_sensitivity(p)
+        else:
+            safe = np.where(om > 1e-9, om, np.inf)
+            dwext, dom = 0.0, self.CW / (a.J_eq * safe)[:, None]      # ∂ω/∂x
+            dom[0] = 0.0
         den = om[1:] + om[:-1]
         dt = 2.0 * np.abs(g.dth) / np.where(den > 0, den, np.inf)
         ddt = -(dt / np.where(den > 0, den, np.inf))[:, None] * (dom[1:] + dom[:-1])
@@ -92,7 +98,7 @@ class _Transcription:
         self.gloss = a.R * (avg @ ddt + ((I[1:] * dt) @ dI[1:] + (I[:-1] * dt) @ dI[:-1]))
         self.g595 = ddt[min(g.i5, g.i95):max(g.i5, g.i95)].sum(axis=0)
         self.gtot = ddt.sum(axis=0)
-        self.gom2 = (2.0 / a.J_eq) * self.CW
+        self.gom2 = (2.0 / a.J_eq) * (self.CW + dwext)
         slope = np.diff(I) / g.dth
         dslope = (dI[1:] - dI[:-1]) / g.dth[:, None]
         thd = g.d * om
@@ -103,6 +109,37 @@ class _Transcription:
         base = a.R * I + g.kf * thd
         self.vr = base[:-1] + a.L * slope * thd[:-1]
         self.vl = base[1:] + a.L * slope * thd[1:]
+
+    def _gas_sensitivity(self, p: Profile):
+        """(∂W_gas/∂x, ∂ω/∂x) along the path, with the gas torque's time dependence.
+
+        The gas torque at node k depends on t_k, t_k on ω up to k, and ω_k on the
+        gas work up to k: a causal recursion, implicit only in ω_k itself
+        (a scalar factor), swept once from the start:
+            ∂t_k = ∂t_{k−1} − c_k·(∂ω_{k−1} + ∂ω_k),  c_k = dt_k/(ω_{k−1} + ω_k)
+            ∂ext_k = −(ext_k/τ)·∂t_k,  ∂W_k = ∂W_{k−1} + ½Δθ_k·(∂ext_{k−1} + ∂ext_k)
+            ∂ω_k = (∂W_el,k + ∂W_k)/(J·ω_k)
+        """
+        g = self.g
+        om, ext = p.omega, p.ext_torque
+        e = -ext / g.prob.gas_force_decay                  # ∂ext/∂t
+        n, m = self.CW.shape
+        dw, dom = np.zeros((n, m)), np.zeros((n, m))
+        dt_k, dext_k = np.zeros(m), np.zeros(m)
+        for k in range(1, n):
+            if om[k] <= 1e-9:                              # stalled: no sensitivity past here
+                break
+            den = om[k - 1] + om[k]
+            c = 2.0 * abs(g.dth[k - 1]) / den ** 2
+            h = 0.5 * g.dth[k - 1]
+            q = 1.0 / (g.a.J_eq * om[k])
+            base = dt_k - c * dom[k - 1]
+            dom[k] = q * (self.CW[k] + dw[k - 1] + h * dext_k + h * e[k] * base) / (1.0 + q * h * e[k] * c)
+            dt_k = base - c * dom[k]
+            d_new = e[k] * dt_k
+            dw[k] = dw[k - 1] + h * (dext_k + d_new)
+            dext_k = d_new
+        return dw, dom
 
     # -- SLSQP callbacks -------------------------------------------------------
     def f(self, x):

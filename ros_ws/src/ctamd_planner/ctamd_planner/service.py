@@ -48,7 +48,7 @@ import math
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -471,7 +471,6 @@ class PlannerService:
 
     def _nm_entry(self, prob: Problem, guard: Guard) -> tuple[Entry, bool]:
         """(final NM entry for prob, fresh) — from the cache or a new warm-started solve."""
-        key = self.cache.key(prob, 'nelder_mead')
         cached = self.cache.get(prob, 'nelder_mead')
         e = self._final(cached)
         if e is not None:

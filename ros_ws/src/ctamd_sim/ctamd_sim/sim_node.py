@@ -52,14 +52,12 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState
 from ctamd_interfaces.srv import SetFault
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -67,6 +65,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ctamd_model import ParameterError, electrical_torque
+from ctamd_runtime.run import run_node
 
 from . import config as simcfg
 from .engine_sim import EngineSim
@@ -431,33 +430,16 @@ def _lean_requested(argv) -> bool:
             or _params_file_says_lean(argv))
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    rc = 0
-    try:
-        lean = _lean_requested(sys.argv if args is None else args)
-        node = SimNode(start_parameter_services=not lean)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterError as e:
-        print(f'sim_node: bad parameter: {e}', file=sys.stderr)
-        rc = 2
-    except Exception:  # noqa: BLE001
-        # Ctrl-C shuts the context down under a running callback, whose next
-        # publish then raises: that is the shutdown, not a failure.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            # The final counters (the last /diagnostics may be up to a period old).
-            print(f'[sim_node] final: step {node.sim.step_index} ' + ' '.join(f'{k}={v}' for k, v in node.c.items()),
-                  flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+def _final_counters(node: SimNode):
+    # the last /diagnostics may be up to a period old
+    print(f'[sim_node] final: step {node.sim.step_index} ' + ' '.join(f'{k}={v}' for k, v in node.c.items()),
+          flush=True)
 
+
+def main(args=None):
+    lean = _lean_requested(sys.argv if args is None else args)
+    return run_node(lambda: SimNode(start_parameter_services=not lean), name='sim', args=args,
+                    config_errors=(ParameterError,), on_exit=_final_counters)
 
 if __name__ == '__main__':
     sys.exit(main())

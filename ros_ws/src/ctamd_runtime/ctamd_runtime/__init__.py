@@ -1,0 +1,1 @@
+"""Shared node runtime of the CTAMD suite."""

@@ -1,0 +1,87 @@
+"""run_node between real processes: Ctrl-C and SIGTERM at random moments exit 0, cleanly.
+
+A busy node publishes from a 2 kHz timer, so the signal lands wherever the
+main thread is; the exit code, the absence of a traceback and the on_exit hook
+are checked each time, and the configuration-error, crash and finished paths
+once each.
+"""
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[4] / 'tests' / 'sim'))
+from nodeproc import ros_env, unique_domain_id  # noqa: E402
+
+pytest.importorskip('rclpy')
+pytest.importorskip('std_msgs.msg')
+NODE = Path(__file__).with_name('busy_node.py')
+
+
+def start(mode, env):
+    return subprocess.Popen([sys.executable, str(NODE), mode], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def wait_running(p, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < deadline:
+        line = p.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if '[busy] running' in line:
+            return lines
+    raise AssertionError('the node did not start:\n' + ''.join(lines))
+
+
+def finish(p, timeout=30.0):
+    try:
+        out, _ = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, _ = p.communicate()
+        raise AssertionError('the node did not exit:\n' + out)
+    return p.returncode, out
+
+
+@pytest.fixture(scope='module')
+def env():
+    return ros_env(unique_domain_id())
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_signal_at_a_random_moment_exits_0(env, sig):
+    rng = random.Random(sig)
+    for _ in range(8):
+        p = start('run', env)
+        wait_running(p)
+        time.sleep(rng.uniform(0.0, 0.3))
+        os.kill(p.pid, sig)
+        rc, out = finish(p)
+        assert rc == 0, out
+        assert 'Traceback' not in out, out
+        assert '[busy] final: published=' in out        # on_exit ran, after the loop stopped
+
+
+def test_configuration_error_is_a_message_and_code_2(env):
+    rc, out = finish(start('bad_config', env))
+    assert rc == 2, out
+    assert '[busy] configuration error: rate must be > 0' in out and 'Traceback' not in out
+
+
+def test_a_real_crash_exits_1_with_its_traceback(env):
+    rc, out = finish(start('crash', env))
+    assert rc == 1, out
+    assert 'RuntimeError: a real bug' in out and '[busy] final' in out   # cleaned up all the same
+
+
+def test_a_finished_node_exits_0(env):
+    rc, out = finish(start('finish', env))
+    assert rc == 0 and '[busy] final' in out, out
