@@ -68,11 +68,14 @@ def pct(values, q):
 
 
 # -- the table ----------------------------------------------------------------------------
-def solve_rows(svc: PlannerService, grid, direction, log=print):
+def solve_rows(svc: PlannerService, grid, direction, log=print, gas_force=0.0):
+    """With ``gas_force`` > 0 the NM and reference plans are exhaust openings against it
+    (the baseline, an inverse-dynamics cubic, stays the nominal one)."""
     rows = []
+    kind = 'exhaust' if gas_force > 0 else 'intake'
     for rpm in sorted(grid, reverse=True):
         row = {'rpm': rpm}
-        req = PlanRequest(rpm, 'intake', direction)
+        req = PlanRequest(rpm, kind, direction, gas_force_peak=gas_force)
         try:
             b = svc.plan(PlanRequest(rpm, 'intake', direction, 'baseline')).metrics
             row['baseline'] = b['ohmic_loss']
@@ -93,7 +96,7 @@ def solve_rows(svc: PlannerService, grid, direction, log=print):
         row['nm_total_wall'] = time.perf_counter() - t0
         t0 = time.perf_counter()
         try:
-            r = svc.plan(PlanRequest(rpm, 'intake', direction, 'reference')).metrics
+            r = svc.plan(PlanRequest(rpm, kind, direction, 'reference', gas_force_peak=gas_force)).metrics
             row['reference'] = r['ohmic_loss']
             row['ref_wall'] = r['solve_wall_time']
         except PlannerError as e:
@@ -108,8 +111,9 @@ def solve_rows(svc: PlannerService, grid, direction, log=print):
     return sorted(rows, key=lambda r: r['rpm'])
 
 
-def print_table(rows, direction, budget):
-    print(f'\nCTAMD planner, {direction}ing, Nelder–Mead budget {budget}, one row per grid speed')
+def print_table(rows, direction, budget, gas_force=0.0):
+    gas = f', exhaust against a {gas_force:g} N gas force' if gas_force > 0 else ''
+    print(f'\nCTAMD planner, {direction}ing{gas}, Nelder–Mead budget {budget}, one row per grid speed')
     hdr = ('rpm', 'E_base J', 'E_NM J', 'E_ref J', 'gap %', 't5-95 ms', '(limit)', 'total ms', '(limit)',
            'v_land m/s', 'I_pk A', 'V_pk V', 'sign', 'switches', 'NM evals', 'NM wall s')
     fmt = '{:>6} {:>9} {:>8} {:>8} {:>6} {:>8} {:>7} {:>8} {:>7} {:>10} {:>7} {:>7} {:>5} {:>8} {:>8} {:>9}'
@@ -231,6 +235,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--grid', type=float, nargs='+', default=[1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0])
     ap.add_argument('--direction', choices=('open', 'close'), default='open')
+    ap.add_argument('--gas-force', type=float, default=0.0,
+                    help='N: plan exhaust openings against this gas force (peak; decay from the request default)')
     ap.add_argument('--max-evaluations', type=int, default=15000, help='Nelder–Mead budget (table and node)')
     ap.add_argument('--reference-time-limit', type=float, default=600.0, help='s per reference solve')
     ap.add_argument('--model-file', default='', help="model YAML ('' = ctamd_model defaults)")
@@ -247,9 +253,11 @@ def main(argv=None):
                         solve_time_limit=36000.0)
     svc = PlannerService(suite, PlanCache(cache_dir), cfg, log=lambda m: print(f'[planner] {m}', flush=True))
     t0 = time.perf_counter()
-    rows = solve_rows(svc, a.grid, a.direction)
+    if a.gas_force > 0 and a.direction != 'open':
+        ap.error('a gas force acts on exhaust opening only (--direction open)')
+    rows = solve_rows(svc, a.grid, a.direction, gas_force=a.gas_force)
     print(f'[bench] table solved in {time.perf_counter() - t0:.0f} s (cache {cache_dir})')
-    print_table(rows, a.direction, a.max_evaluations)
+    print_table(rows, a.direction, a.max_evaluations, a.gas_force)
     lat = None
     if not a.skip_latency:
         lat = measure_latency(cache_dir, sorted(a.grid), a.max_evaluations, a.cached, a.uncached, a.direction,

@@ -1,65 +1,35 @@
 """Process helpers for the driver node tests (driver + sim + planner as real processes).
 
 Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and this run's
-ROS_DOMAIN_ID (scripts/test.sh picks a free one; otherwise one is derived from
-the pid).  Processes start in their own session and are stopped by PID with
-SIGINT, then SIGTERM (SIGKILL only if both are ignored).
-NOTE: tests/sim/conftest.py (the sim engineer's) has a similar helper; the two
-should be merged into one tests/conftest.py.
+ROS_DOMAIN_ID (scripts/test.sh picks a free one; otherwise a free one is
+chosen here).  Processes are the suite's NodeProcess (tests/sim/nodeproc.py),
+stopped by PID with SIGINT, then SIGTERM (SIGKILL only if both are ignored).
 """
 from __future__ import annotations
 
+import importlib.util
 import os
-import shutil
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
-
-
-def _busy(domain_id: int) -> bool:
-    """Some DDS participant binds a port of this domain (7400 + 250·D ... +249)."""
-    lo = 7400 + 250 * domain_id
-    for f in ('/proc/net/udp', '/proc/net/udp6'):
-        try:
-            for ln in Path(f).read_text().splitlines()[1:]:
-                parts = ln.split()
-                if len(parts) > 1 and lo <= int(parts[1].rsplit(':', 1)[1], 16) < lo + 250:
-                    return True
-        except OSError:
-            pass
-    return False
-
-
-def _domain_id() -> int:
-    env = os.environ.get('ROS_DOMAIN_ID')
-    if env:
-        return int(env)
-    for i in range(100):                 # 102..201, clear of test.sh's 1..101
-        d = 102 + (os.getpid() + i) % 100
-        if not _busy(d):
-            return d
-    return 102 + os.getpid() % 100
+if 'nodeproc' not in sys.modules:
+    _spec = importlib.util.spec_from_file_location('nodeproc', ROOT / 'tests' / 'sim' / 'nodeproc.py')
+    sys.modules['nodeproc'] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules['nodeproc'])
+nodeproc = sys.modules['nodeproc']
 
 
 @pytest.fixture(scope='session')
 def ros_env():
     pytest.importorskip('rclpy')
     pytest.importorskip('ctamd_interfaces.msg')
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = str(_domain_id())
-    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    env['PYTHONUNBUFFERED'] = '1'
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'    # this (test) process too
-    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
-    return env
+    domain = int(os.environ.get('ROS_DOMAIN_ID') or nodeproc.unique_domain_id())
+    os.environ['ROS_DOMAIN_ID'] = str(domain)          # this (test) process too
+    return nodeproc.ros_env(domain)
 
 
 def executable(package: str, exe: str, module: str | None = None) -> str | None:
@@ -81,54 +51,15 @@ def executable(package: str, exe: str, module: str | None = None) -> str | None:
         return None
 
 
-class Proc:
-    def __init__(self, name, argv, env, log_dir):
-        self.name = name
-        self.log_path = Path(log_dir) / f'{name}.log'
-        self.log = open(self.log_path, 'w')
-        self.p = subprocess.Popen(argv, env=env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True,
-                                  cwd=str(ROOT))
-
-    @property
-    def pid(self):
-        return self.p.pid
-
-    def alive(self):
-        return self.p.poll() is None
-
-    def stop(self, timeout=8.0) -> int:
-        """SIGINT, then SIGTERM, then (last resort) SIGKILL — to this PID only."""
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 4.0), (signal.SIGKILL, 2.0)):
-            if self.p.poll() is not None:
-                break
-            try:
-                os.kill(self.p.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.p.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        if not self.log.closed:
-            self.log.close()
-        return self.p.returncode
-
-    def text(self) -> str:
-        if not self.log.closed:
-            self.log.flush()
-        return self.log_path.read_text(errors='replace')
-
-
 @pytest.fixture
 def procs(ros_env, tmp_path):
-    """start(name, argv) -> Proc; every started process is stopped at teardown (reverse order)."""
-    started: list[Proc] = []
+    """start(name, argv) -> NodeProcess; every started process is stopped at teardown (reverse order)."""
+    started: list = []
 
     def start(name, argv, extra_env=None):
-        env = dict(ros_env)
-        env.update(extra_env or {})
-        pr = Proc(name, argv, env, tmp_path)
-        started.append(pr)
+        pr = nodeproc.NodeProcess(argv, {**ros_env, **(extra_env or {})}, Path(tmp_path) / f'{name}.log')
+        pr.name = name
+        started.append(pr.start())
         return pr
     start.started = started
     start.log_dir = tmp_path

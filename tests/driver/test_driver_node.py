@@ -16,16 +16,13 @@ an on-disk cache kept between runs, so a warm run needs no solve).
 """
 from __future__ import annotations
 
-import json
-import math
 import os
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import HERE, ROOT, executable, ros_args
+from conftest import executable, ros_args
 
 VALVES = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
 PROFILE = [(1500.0, 2), (6000.0, 3), (3000.0, 2)]          # (rpm, engine cycles at that speed)
@@ -107,7 +104,7 @@ class Observer:
             if cond():
                 return
             for p in procs:
-                assert p.alive(), f'{p.name} died:\n{p.text()[-3000:]}'
+                assert p.alive(), f'{p.name} died:\n{p.log()[-3000:]}'
         raise AssertionError(f'timed out after {timeout} s waiting for {what}; diag {self.diag}')
 
     def call(self, client, req, timeout=10.0):
@@ -237,4 +234,4 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     assert diag.get('faults') == 'OK', diag
     assert diag.get('core.rejected_speed_commands') == '1', diag
     assert rc_drv == 0, (f'driver did not exit cleanly on SIGINT (rc {rc_drv}); its log ends:\n'
-                         + procs.started[1].text()[-3000:])
+                         + procs.started[1].log()[-3000:])
