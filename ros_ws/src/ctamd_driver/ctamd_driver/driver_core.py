@@ -124,6 +124,7 @@ class DriverCore:
                                    config.plan_request_timeout, config.plan_retry_min, config.plan_retry_max,
                                    config.prefetch_rpm, kinds_used)
         self.observer = StateObserver(self.p, n, dt, config.observer_bandwidth_hz, config.observer_disturbance)
+        self._ext_cache = {}     # id(plan table) -> (table, planned external torque or None)
         self.controller = TrackingController(self.p, self.drive, n, dt, config.gains)
         self.ilc = IterativeLearning(n, config.learning_gain, config.learning_lead_steps,
                                      config.learning_smooth_steps, config.learning_max_current)
@@ -260,6 +261,21 @@ class DriverCore:
         return ev
 
     # -- helpers -----------------------------------------------------------------
+    def _planned_torque(self, plan: Plan):
+        """The external torque a plan counts on, per table row (J·α − T_c − k_f·I of its own
+        samples: the gas force of an exhaust opening planned against one); None if negligible."""
+        key = id(plan.table)
+        hit = self._ext_cache.get(key)
+        if hit is None:
+            tab = plan.table
+            kf, tc = self.controller.fm.maps(tab[:, 0])
+            ext = self.controller.fm.J * tab[:, 2] - tc - kf * tab[:, 4]
+            hit = (plan.table, ext if np.max(np.abs(ext)) > 1e-2 * self.controller.fm.Kc else None)
+            if len(self._ext_cache) > 256:
+                self._ext_cache.clear()
+            self._ext_cache[key] = hit
+        return hit[1]
+
     def _precharge_steps(self, plan: Plan) -> int:
         """Steps to ramp the coil to the plan's starting current at precharge_voltage_fraction·bus."""
         if not self.cfg.precharge:
@@ -442,6 +458,7 @@ class DriverCore:
         fb = np.zeros(n, dtype=bool)
         track = np.zeros(n, dtype=bool)
         zero_i = np.zeros(n, dtype=bool)
+        d_plan = None
         u = du = None
         if self.learning and transit_idx.size:
             u, du = np.zeros(n), np.zeros(n)
@@ -453,6 +470,11 @@ class DriverCore:
                 row = tab[jj]
                 th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
                 fb[i] = track[i] = True
+                ext = self._planned_torque(self.plan[i])
+                if ext is not None:
+                    if d_plan is None:
+                        d_plan = np.zeros(n)
+                    d_plan[i] = ext[jj]
                 if u is not None:
                     uu = self.ilc.u.get((i, self.plan[i].direction))
                     if uu is not None:
@@ -544,7 +566,10 @@ class DriverCore:
 
         # ---- control ---------------------------------------------------------------
         if any_transit:
-            out = self.controller.compute(transit, th_r, om_r, i_r, v_r, th_hat, om_hat, d_hat, i_f, u, du, fb)
+            # the observer sees the gas force a plan was made against as a disturbance, but the
+            # plan's current already carries it: cancel only what the plan did not count on
+            d_unplanned = d_hat if d_plan is None else d_hat - d_plan
+            out = self.controller.compute(transit, th_r, om_r, i_r, v_r, th_hat, om_hat, d_unplanned, i_f, u, du, fb)
             v = out.voltage
             i_ref = out.current_ref
             pre = phase == PRECHARGE

@@ -69,11 +69,14 @@ def _planner_source_hash():
     return h.hexdigest()[:12]
 
 
-def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, max_evaluations=20000):
-    """A ctamd_driver Plan from the planner's Nelder–Mead solution (cached on disk)."""
+def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, max_evaluations=20000,
+               gas_force=0.0, gas_decay=3e-4):
+    """A ctamd_driver Plan from the planner's Nelder–Mead solution (cached on disk); a gas force
+    (exhaust opening) is planned against when > 0."""
     from ctamd_driver.plans import Plan
+    gas = (gas_force, gas_decay) if gas_force > 0 else ()
     key = hashlib.sha256(repr((suite.digest(), rpm, direction, kind, dt, max_evaluations,
-                               _planner_source_hash())).encode()).hexdigest()[:20]
+                               _planner_source_hash()) + gas).encode()).hexdigest()[:20]
     path = Path(cache_dir) / f'{key}.pkl' if cache_dir else None
     if path is not None and path.exists():
         d = pickle.loads(path.read_bytes())
@@ -81,7 +84,8 @@ def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, m
         from ctamd_planner.optimiser import nelder_mead
         from ctamd_planner.phase_plane import PhaseGrid, Problem
         from ctamd_planner.plan import plan_from_profile
-        prob = Problem(suite, float(rpm), direction, kind)
+        prob = Problem(suite, float(rpm), direction, kind,
+                       **({'gas_force_peak': gas_force, 'gas_force_decay': gas_decay} if gas else {}))
         g = PhaseGrid(prob)
         nm = nelder_mead(g, max_evaluations=max_evaluations)
         pl = plan_from_profile('nelder_mead', g, nm.profile, evaluations=nm.evaluations, wall_time=nm.wall_time)

@@ -69,6 +69,37 @@ def test_disturbed_plant_still_meets_limits(plans_6000, capsys):
               f'landing {v:.3f} m/s (margin {100 * (1 - v / LAND_LIMIT):.1f} %), loss/plan {rmin:.3f}..{rmax:.3f}')
 
 
+def test_a_planned_for_gas_force_halves_the_loss_of_an_unknown_one(plans_6000, plan_cache, capsys):
+    """The sim's closed exhaust valve carries a 150 N gas force on its seat (gas.loads_seat, the
+    planner's gas model).  Opening on a plan made against it (what the driver's
+    exhaust_gas_force_peak asks for) against opening on the nominal plan, the gas unknown."""
+    from ctamd_model import SuiteParams
+    from conftest import solve_plan
+    gas = {'gas.force_peak': 150.0, 'gas.decay': 3e-4, 'gas.loads_seat': True}
+    known = solve_plan(SuiteParams(), 6000.0, 'open', 'exhaust', cache_dir=plan_cache, gas_force=150.0,
+                       gas_decay=3e-4)
+    nominal = [p for p in plans_6000 if not (p.valve_kind == 'exhaust' and p.direction == 'open')]
+    names = ['cyl1_intake_a', 'cyl1_exhaust_a']
+    cfg = DriverConfig(timing=TimingParams(**DISTURBED_TIMING))
+    runs = {}
+    for label, plans in (('planned', nominal + [known]), ('unknown', plans_6000)):
+        _, _, events = closed_loop(plans, cycles=2.6, sim_config=gas, names=names, driver_config=cfg)
+        runs[label] = [e for e in events if e.valve_kind == 'exhaust' and e.direction == 'open']
+        with capsys.disabled():
+            print_events(f'150 N gas on the seat, {label} to the plan, 6000 rpm', events)
+        assert len(runs[label]) >= 2
+        for e in events:
+            assert e.completed and e.within_limits, (label, e)
+    pl, un = runs['planned'], runs['unknown']
+    # the plan's current carries the gas: it is tracked closely and costs near what was planned (the
+    # valve cracks open during the driver's pre-charge ramp, a little before the plan's t = 0: +24 %
+    # here); the nominal plan costs over 3× its plan
+    assert all(e.ohmic_ratio <= 1.3 for e in pl), [e.ohmic_ratio for e in pl]
+    assert all(e.ohmic_ratio > 2.0 for e in un), [e.ohmic_ratio for e in un]
+    assert max(e.max_tracking_error for e in pl) < 0.5 * min(e.max_tracking_error for e in un)
+    assert max(e.ohmic_loss for e in pl) < 0.7 * min(e.ohmic_loss for e in un)
+
+
 def test_learning_lowers_tracking_error_cycle_over_cycle(plans_6000, capsys):
     names = ['cyl1_intake_a', 'cyl1_exhaust_a']
     tp = TimingParams(**DISTURBED_TIMING)

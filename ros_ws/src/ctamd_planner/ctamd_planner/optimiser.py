@@ -47,6 +47,8 @@ from .phase_plane import PhaseGrid, Profile
 
 PENALTY = 20.0        # J per unit of normalised violation (multipliers are ~1 J)
 STALL_SCORE = 50.0
+GAS_TOL = 1e-9        # N·m: the gas torque's fixed point on t(θ) is converged
+GAS_PASSES = 40       # it contracts by ~0.3 per pass
 
 
 def _bernstein(n, u):
@@ -157,16 +159,29 @@ class BernsteinShape:
         # t = ∞ past a stall means no gas work there (it has decayed), so the
         # next scale corrects it; the last profile decides.
         passes = 4 * self.passes if gas else self.passes
+        moved = 0.0
         for k in range(passes):
             if gas and k:
-                ext = g.ext_torque(t)
+                new = g.ext_torque(t)
+                moved = float(np.max(np.abs(new - ext)))
+                ext = new
                 need = g.required_far_work(g.cumwork(ext)[g.i_far])
             cur = self.sign * self.slew_limit(m1 + a * m2, omega)
             da = (need - g.cumwork(g.kf * cur)[g.i_far]) / w2
             om2, omega, t, dt = self._motion(cur, ext)
-            if abs(da) <= 1e-6 * max(a, 1e-3):
+            if abs(da) <= 1e-6 * max(a, 1e-3) and moved <= GAS_TOL:
                 break
             a = max(a + da, 0.0)
+        if gas:
+            # The profile scored must be the gas fixed point of THIS current (what
+            # re-verification computes): converge it, whatever hump speed results.
+            for _ in range(GAS_PASSES):
+                new = g.ext_torque(t)
+                moved = float(np.max(np.abs(new - ext)))
+                ext = new
+                om2, omega, t, dt = self._motion(cur, ext)
+                if moved <= GAS_TOL:
+                    break
         prof = g.finish(cur, None, om2, omega, t, dt, ext)
         return cur, a, prof
 
@@ -196,32 +211,50 @@ class NMResult:
 
 def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int = 40000,
                 tol: float = 2e-4, restart_evaluations: int = 3000) -> NMResult:
-    """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same degree)."""
+    """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same degree).
+
+    The search starts from the better-scoring of x0 and the generic start; if it
+    ends infeasible it is run again, with a budget of its own, from the other
+    one (a warm start from a neighbour can lead into a region with no feasible
+    plan, e.g. the nominal plan for a strong gas force).
+    """
     shape = BernsteinShape(grid, degree)
     t0 = time.perf_counter()
-    n_eval = 0
-    cands = [np.asarray(x0, dtype=float)] if x0 is not None and len(x0) == shape.n else []
-    cands.append(shape.initial())
-    best_x, best_f = None, np.inf
-    for c in cands:
-        f = score(shape, c)
-        n_eval += 1
-        if f < best_f:
-            best_x, best_f = c, f
-    restarts = 0
+    starts = [np.asarray(x0, dtype=float)] if x0 is not None and len(x0) == shape.n else []
+    starts.append(shape.initial())
+    scored = sorted(((score(shape, c), k, c) for k, c in enumerate(starts)), key=lambda e: (e[0], e[1]))
+    n_eval, restarts = len(starts), 0
+    best = None
+    for f0, _, c in scored:
+        x, f, ne, nr = _search(shape, c, f0, max_evaluations, tol, restart_evaluations)
+        n_eval += ne
+        restarts += nr
+        prof = shape.current(x)[2]
+        ok = prof is not None and prof.feasible
+        if best is None or (ok, -f) > (best[0], -best[2]):
+            best = (ok, x, f)
+        if ok:
+            break
+    _, best_x, best_f = best
+    cur, a, prof = shape.current(best_x)
+    return NMResult(best_x, cur, prof, n_eval, time.perf_counter() - t0, restarts, best_f)
+
+
+def _search(shape: BernsteinShape, x, f, max_evaluations, tol, restart_evaluations):
+    """Restarted Nelder–Mead from x (score f); returns (x, f, evaluations, restarts)."""
+    n_eval = restarts = 0
     while n_eval < max_evaluations:
-        r = minimize(lambda z: score(shape, z), best_x, method='Nelder-Mead',
+        r = minimize(lambda z: score(shape, z), x, method='Nelder-Mead',
                      options={'maxfev': min(restart_evaluations, max_evaluations - n_eval), 'xatol': 1e-7,
                               'fatol': 1e-10, 'adaptive': True})
         n_eval += r.nfev
         restarts += 1
-        improved = best_f - r.fun
-        if r.fun < best_f:
-            best_x, best_f = r.x, r.fun
-        if improved < tol * max(abs(best_f), 1e-6) and restarts >= 2:
+        improved = f - r.fun
+        if r.fun < f:
+            x, f = r.x, r.fun
+        if improved < tol * max(abs(f), 1e-6) and restarts >= 2:
             break
-    cur, a, prof = shape.current(best_x)
-    return NMResult(best_x, cur, prof, n_eval, time.perf_counter() - t0, restarts, best_f)
+    return x, f, n_eval, restarts
 
 
 def explain_infeasible(grid: PhaseGrid, prof: Profile):

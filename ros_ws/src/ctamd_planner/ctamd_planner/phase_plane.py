@@ -151,9 +151,13 @@ class Profile:
     stalled: bool              # ω² ≤ 0 somewhere after the start
     violations: dict = field(default_factory=dict)   # name → normalised excess (≤ 0 is satisfied)
 
+    # An L1-penalised optimum sits ON its binding constraint: a relative excess of
+    # this size is rounding (the time limits are already the margined ones).
+    FEASIBILITY_TOL = 1e-6
+
     @property
     def feasible(self) -> bool:
-        return (not self.stalled) and all(v <= 1e-9 for v in self.violations.values())
+        return (not self.stalled) and all(v <= self.FEASIBILITY_TOL for v in self.violations.values())
 
     def worst(self) -> tuple[str, float]:
         if self.stalled:

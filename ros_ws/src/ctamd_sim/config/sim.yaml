@@ -49,6 +49,7 @@ sim_node:
       decay: 3.0e-04                     # decay time constant of the gas force, s
       window_start_deg: 90.0            # the gas force can start from this crank angle after the cylinder's firing TDC, deg
       window_end_deg: 270.0             # ... until this crank angle after firing TDC, deg
+      loads_seat: false                 # true: in the window the full force presses the closed valve on its seat (the planner's gas model)
     mismatch:
       Kc: 1.0                           # plant Kc / nominal
       Kt: 1.0                           # plant Kt / nominal

@@ -46,7 +46,7 @@ if numba is not None:
         if coul != 0.0:
             tq = tq - coul * math.tanh(om * inv_ws)
         if g0 != -math.inf:
-            tq = tq - gasA * math.exp((g0 - t) * inv_tau)
+            tq = tq - gasA * math.exp(min(g0 - t, 0.0) * inv_tau)
         di = (V - R * I - k * om) * invL
         if sg != 0.0 and I == 0.0 and sg * di < 0.0:
             di = 0.0
@@ -73,7 +73,7 @@ if numba is not None:
         if P[7] != 0.0:
             tq = tq - P[7] * math.tanh(0.0 * P[8])
         if g0 != -math.inf:
-            tq = tq - P[9] * math.exp((g0 - t) * P[10])
+            tq = tq - P[9] * math.exp(min(g0 - t, 0.0) * P[10])
         return tq
 
     @njit(cache=True)

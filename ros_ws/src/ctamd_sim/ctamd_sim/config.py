@@ -73,6 +73,9 @@ SCHEMA: tuple[Key, ...] = (
     Key('gas.window_start_deg', 90.0, 'the gas force can start from this crank angle after the '
         "cylinder's firing TDC, deg", 0.0, 720.0),
     Key('gas.window_end_deg', 270.0, '... until this crank angle after firing TDC, deg', 0.0, 720.0),
+    Key('gas.loads_seat', False, 'true: inside the window the full gas force presses the closed valve on '
+        'its seat, so the coil must overcome it to crack the valve open (the planner\'s gas model); '
+        'false: the force only starts when the valve leaves its seat'),
     Key('mismatch.Kc', 1.0, 'plant Kc / nominal', 0.01, 100.0),
     Key('mismatch.Kt', 1.0, 'plant Kt / nominal', 0.01, 100.0),
     Key('mismatch.R', 1.0, 'plant R / nominal', 0.01, 100.0),

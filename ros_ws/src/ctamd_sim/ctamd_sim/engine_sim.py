@@ -143,6 +143,7 @@ class EngineSim:
         self.gas = GasTiming(self.layout.is_exhaust, self.layout.firing_tdc_deg,
                              cfg['gas.window_start_deg'], cfg['gas.window_end_deg'])
         self.gas_enabled = cfg['gas.force_peak'] > 0 and bool(self.layout.is_exhaust.any())
+        self.gas_loads_seat = self.gas_enabled and bool(cfg['gas.loads_seat'])
         self.crank = Crank(cfg['crank.initial_speed_rpm'], cfg['crank.rate_limit'], cfg['crank.initial_angle_deg'])
         self.faults = FaultState(n)
         self._names_index = {nm: i for i, nm in enumerate(self.layout.names)}
@@ -326,6 +327,16 @@ class EngineSim:
         self._codes = f.codes()
 
     # -- stepping ------------------------------------------------------------
+    def _load_seats(self, armed):
+        """gas.loads_seat: a closed exhaust valve inside its window carries the full gas force
+        (gas_t0 = +inf, see Plant) until it leaves the seat; outside the window it carries none."""
+        plant = self.plant
+        held = armed & (plant.latched == SEAT)
+        g = plant.gas_t0
+        if held.any() or np.any(g == np.inf):
+            plant.gas_t0 = np.where(held, np.inf, np.where(g == np.inf, -np.inf, g))
+            plant.gas_any = bool(np.any(plant.gas_t0 > -np.inf))
+
     def step(self, voltage) -> Measurement:
         """Integrate from step k to k+1 with ``voltage`` (V per valve) held over the step.
 
@@ -340,6 +351,8 @@ class EngineSim:
         if self.gas_enabled:
             armed, cyc = self.gas.window(self.crank.angle_total_deg)
             plant.gas_armed = armed
+            if self.gas_loads_seat:
+                self._load_seats(armed)
         tripped, oc = f.tripped, f.open_circuit
         any_oc = bool(oc.any())
         cond = (~oc).astype(float) if any_oc else None
@@ -368,7 +381,7 @@ class EngineSim:
         self.crank.step(dt)
         self.step_index += 1
         if self.gas_enabled:
-            started = plant.gas_t0 >= t0
+            started = (plant.gas_t0 >= t0) & np.isfinite(plant.gas_t0)
             if started.any():
                 self.gas.fired_cycle = np.where(started, cyc, self.gas.fired_cycle)
             if plant.gas_any and np.all((self.time - plant.gas_t0) * plant.inv_tau > 40.0):

@@ -79,7 +79,9 @@ class Plant:
         self.stuck = np.zeros(n, dtype=bool)
         self.free = np.ones(n)
         self.any_latched = False
-        self.gas_t0 = np.full(n, -np.inf)   # blow-down start time per valve (-inf: none)
+        # blow-down start time per valve: -inf none, +inf not yet (the closed valve is
+        # pressed on its seat by the full force), finite: leaving the seat started it
+        self.gas_t0 = np.full(n, -np.inf)
         self.gas_armed = np.zeros(n, dtype=bool)
         self.gas_any = False
         self.e_ohmic = np.zeros(n)
@@ -141,7 +143,8 @@ class Plant:
         if self.coul:
             tq = tq - self.coul * np.tanh(om * self.inv_ws)
         if gas_t0 is not None:
-            tq = tq - self.gasA * np.exp((gas_t0 - t) * self.inv_tau)
+            # gas_t0 = +inf: the closed valve in the blow-down window, the seat carries the full force
+            tq = tq - self.gasA * np.exp(np.minimum(gas_t0 - t, 0.0) * self.inv_tau)
         di = (V - self.R * I - k * om) * self.invL
         if sig is not None:
             # blocked only once the current *is* zero (a state set by projection or by a
@@ -235,7 +238,7 @@ class Plant:
         if self.coul:
             tq -= self.coul * math.tanh(om * self.inv_ws)
         if g0 != -math.inf:
-            tq -= self.gasA * math.exp((g0 - t) * self.inv_tau)
+            tq -= self.gasA * math.exp(min(g0 - t, 0.0) * self.inv_tau)
         di = (V - self.R * I - k * om) * self.invL
         if (sg and I == 0.0 and sg * di < 0.0) or not cd:
             di = 0.0

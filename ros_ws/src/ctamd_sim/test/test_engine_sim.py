@@ -183,3 +183,40 @@ def test_pwm_averages_to_the_averaged_model():
         pwm.step([-6.0])
     assert pwm.measurement.voltage[0] == pytest.approx(-6.0)
     assert pwm.true_state.current[0] == pytest.approx(avg.true_state.current[0], rel=0.05)
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'numba'])
+def test_gas_loads_the_closed_seat_until_the_coil_overcomes_it(backend):
+    """gas.loads_seat: in the window the closed valve carries F_peak on its seat; it leaves only once
+    the coil torque exceeds cogging + gas torque, and then meets the full force, decaying."""
+    if backend == 'numba':
+        pytest.importorskip('numba')
+    force = 150.0
+
+    def run(loads, force=force, start=0.0, end=720.0):
+        sim = EngineSim(dict(ONE, backend=backend, **{'drive.topology': 'asymmetric_half_bridge'},
+                             gas={'force_peak': force, 'decay': 3e-4, 'window_start_deg': start,
+                                  'window_end_deg': end, 'loads_seat': loads}))
+        cur, lifts = [sim.true_state.current[0]], []
+        for k in range(400):
+            m = sim.step([PULL if k < 60 else 24.0])
+            cur.append(sim.true_state.current[0])
+            lifts.append(m.lift[0])
+        return np.array(cur), np.array(lifts), sim
+    p = EngineSim(ONE).params
+    from ctamd_model import cogging_torque, torque_factor
+    breakaway = (abs(float(cogging_torque(p, p.theta_m_seat))) + force * p.r) / abs(float(torque_factor(p, p.theta_m_seat)))
+    cur0, lift0, s0 = run(False)
+    cur1, lift1, s1 = run(True)
+    t0, t1 = (next(t for t, _, side in s.plant.releases if side == -1) for s in (s0, s1))   # leaving the seat
+    k0, k1 = (int(t // s0.dt) for t in (t0, t1))
+    assert lift1.max() > 0.5 * s1.params.full_lift                # it does open, later
+    assert k1 > k0
+    # it left within the control step in which the current crossed the breakaway value
+    assert abs(cur1[k1]) <= breakaway <= abs(cur1[k1 + 1]), (cur1[k1:k1 + 2], breakaway)
+    assert abs(cur0[k0 + 1]) < 0.5 * breakaway                    # without the load it left far below that
+    assert np.all(lift1 >= 0.0)
+    # outside the window the seat carries nothing: the same as no gas at all
+    _, out, _ = run(True, start=400.0, end=500.0)
+    _, none, _ = run(False, force=0.0)
+    assert np.array_equal(out, none)
