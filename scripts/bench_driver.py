@@ -11,7 +11,6 @@ planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
 """
 import argparse
 import os
-import statistics
 import sys
 import time
 from pathlib import Path

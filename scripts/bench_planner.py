@@ -28,7 +28,6 @@ import argparse
 import importlib.util
 import json
 import math
-import os
 import statistics
 import sys
 import tempfile
@@ -41,7 +40,6 @@ for pkg in ('ctamd_planner', 'ctamd_model'):
     if p not in sys.path:
         sys.path.append(p)
 
-import numpy as np  # noqa: E402
 
 from ctamd_model import SuiteParams  # noqa: E402
 from ctamd_planner.cache import PlanCache  # noqa: E402

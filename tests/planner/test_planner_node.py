@@ -7,7 +7,6 @@ it with SIGINT while a solve is running.
 """
 from __future__ import annotations
 
-import math
 import time
 from types import SimpleNamespace
 

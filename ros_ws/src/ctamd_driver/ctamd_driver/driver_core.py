@@ -333,7 +333,7 @@ class DriverCore:
         the lock is re-chosen only when its plan stops covering the engine speed
         (the engine sped up) or the store changed and the valve had no plan.
         """
-        n, dt = self.n, self.dt
+        dt = self.dt
         ver = self.store.version
         key = (rpm, ver)
         if self._kind_key != key:

@@ -11,7 +11,6 @@ when the fault allows actuation.  Bounds (dt = 50 µs):
 import math
 
 import numpy as np
-import pytest
 
 from ctamd_driver.driver_core import IDLE, DriverConfig
 from ctamd_driver.supervisor import Fault, SupervisorParams

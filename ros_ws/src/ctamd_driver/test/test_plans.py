@@ -1,5 +1,4 @@
 """Plan validation, the per-speed store and its covering rule, the re-plan policy."""
-import math
 
 import numpy as np
 import pytest

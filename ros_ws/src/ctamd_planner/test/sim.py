@@ -2,7 +2,7 @@
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ctamd_model import cogging_torque, lift, state_derivative, torque_factor
+from ctamd_model import state_derivative
 
 
 def simulate_voltage(a, t_plan, v_plan, theta0, i0, t_end, opening=True, ext=None):

@@ -5,7 +5,6 @@ are about the service, not optimality (test_plan_6000.py is).
 """
 import dataclasses
 import math
-import threading
 import time
 
 import numpy as np
@@ -14,9 +13,9 @@ import pytest
 from ctamd_model import SuiteParams, lift
 from ctamd_model.metrics import t_5_95
 from ctamd_planner import service as service_mod
-from ctamd_planner.cache import Entry, PlanCache
-from ctamd_planner.errors import (INFEASIBLE, INVALID_REQUEST, SOLVER_FAILED, Infeasible, InvalidRequest,
-                                  PlannerError, SolverFailed)
+from ctamd_planner.cache import PlanCache
+from ctamd_planner.errors import (INFEASIBLE, INVALID_REQUEST, SOLVER_FAILED, Infeasible, PlannerError,
+                                  SolverFailed)
 from ctamd_planner.phase_plane import Problem
 from ctamd_planner.reference import ReferenceResult
 from ctamd_planner.service import (PlannerService, PlanRequest, ServiceConfig, SolveAborted, SolveScheduler,
