@@ -102,15 +102,15 @@ class Recorder(Node):
                 continue
             type_name = infos[0].topic_type
             try:
-                message_class(type_name)
+                cls = message_class(type_name)
             except (ImportError, AttributeError, ValueError) as e:
                 self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
                 del self.pending[topic]
                 continue
-            self._subscribe(topic, type_name, [i.qos_profile for i in infos])
+            self._subscribe(topic, type_name, [i.qos_profile for i in infos], cls=cls)
 
-    def _subscribe(self, topic, type_name, offered, reliable=False):
-        cls = message_class(type_name)
+    def _subscribe(self, topic, type_name, offered, reliable=False, cls=None):
+        cls = cls or message_class(type_name)
         qos = subscription_qos(offered, self.depth)
         if reliable:  # known reliable publishers, subscribed before they exist
             qos.reliability = ReliabilityPolicy.RELIABLE

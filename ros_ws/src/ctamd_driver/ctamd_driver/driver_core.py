@@ -124,7 +124,6 @@ class DriverCore:
                                    config.plan_request_timeout, config.plan_retry_min, config.plan_retry_max,
                                    config.prefetch_rpm, kinds_used)
         self.observer = StateObserver(self.p, n, dt, config.observer_bandwidth_hz, config.observer_disturbance)
-        self._ext_cache = {}     # id(plan table) -> (table, planned external torque or None)
         self.controller = TrackingController(self.p, self.drive, n, dt, config.gains)
         self.ilc = IterativeLearning(n, config.learning_gain, config.learning_lead_steps,
                                      config.learning_smooth_steps, config.learning_max_current)
@@ -163,7 +162,7 @@ class DriverCore:
         self._zeros_i = np.zeros(n, dtype=int)
         self._nan = np.full(n, np.nan)
         self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool))
-        self._kind_key, self._kind_ok = None, {}
+        self._kind_key = None
         self._can_open_arr = np.zeros(n, dtype=bool)
         self._lock: list[Plan | None] = [None] * n       # plan of each valve's pending event
         self._lead = np.full(n, np.nan)
@@ -261,21 +260,6 @@ class DriverCore:
         return ev
 
     # -- helpers -----------------------------------------------------------------
-    def _planned_torque(self, plan: Plan):
-        """The external torque a plan counts on, per table row (J·α − T_c − k_f·I of its own
-        samples: the gas force of an exhaust opening planned against one); None if negligible."""
-        key = id(plan.table)
-        hit = self._ext_cache.get(key)
-        if hit is None:
-            tab = plan.table
-            kf, tc = self.controller.fm.maps(tab[:, 0])
-            ext = self.controller.fm.J * tab[:, 2] - tc - kf * tab[:, 4]
-            hit = (plan.table, ext if np.max(np.abs(ext)) > 1e-2 * self.controller.fm.Kc else None)
-            if len(self._ext_cache) > 256:
-                self._ext_cache.clear()
-            self._ext_cache[key] = hit
-        return hit[1]
-
     def _precharge_steps(self, plan: Plan) -> int:
         """Steps to ramp the coil to the plan's starting current at precharge_voltage_fraction·bus."""
         if not self.cfg.precharge:
@@ -337,11 +321,10 @@ class DriverCore:
         ver = self.store.version
         key = (rpm, ver)
         if self._kind_key != key:
-            self._kind_ok = {k: self.store.can_open(k, rpm) for k in set(self.kinds)}
+            ok = {k: self.store.can_open(k, rpm) for k in set(self.kinds)}
+            self._can_open_arr[:] = [ok[k] for k in self.kinds]
             self._kind_key = key
         can_open = self._can_open_arr
-        for i, k in enumerate(self.kinds):
-            can_open[i] = self._kind_ok[k]
         # (re)lock where needed: no lock, or the locked plan no longer covers rpm
         need = (self._lock_rpm < rpm) | (self._lock_ver < 0)
         if ver != self._lock_store_ver:          # new plans: fill valves that had none
@@ -470,7 +453,7 @@ class DriverCore:
                 row = tab[jj]
                 th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
                 fb[i] = track[i] = True
-                ext = self._planned_torque(self.plan[i])
+                ext = self.plan[i].ext_torque
                 if ext is not None:
                     if d_plan is None:
                         d_plan = np.zeros(n)
@@ -522,16 +505,13 @@ class DriverCore:
         dec = self.scheduler.step(crank, rpm if rpm > 0 else 1e-9, dt, lead_o, lead_c,
                                   ok_idle & seated, ok_idle & at_stop, can)
         started = []
-        if dec.missed_open.any():
-            for i in np.flatnonzero(dec.missed_open).tolist():
-                if faulted[i] or not self.enabled:
-                    continue
-                self.counters['missed_openings'] += 1
-                why = 'no covering plan' if not can_open[i] else 'not latched or late'
-                self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
-        if dec.missed_open.any():
-            for i in np.flatnonzero(dec.missed_open).tolist():
-                self._unlock(i)
+        for i in np.flatnonzero(dec.missed_open).tolist():
+            self._unlock(i)
+            if faulted[i] or not self.enabled:
+                continue
+            self.counters['missed_openings'] += 1
+            why = 'no covering plan' if not can_open[i] else 'not latched or late'
+            self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
         for i in np.flatnonzero(dec.start_open).tolist():
             self._begin(i, self._lock[i], True, t, lift_meas[i], i_f[i], engine, dec.event_deg[i], dec.late_deg[i])
             self._unlock(i)

@@ -141,6 +141,11 @@ def _arr(v) -> array.array:
     return array.array('d', np.ascontiguousarray(v, dtype=float).tobytes())
 
 
+def _per_valve(a, n, dtype, fill):
+    """An optional per-valve field: as an array if it has n entries, else n × fill."""
+    return np.asarray(a, dtype=dtype) if len(a) == n else np.full(n, fill, dtype=dtype)
+
+
 class DriverNode(Node):
     def __init__(self, **kw):
         super().__init__('driver', **kw)
@@ -257,16 +262,13 @@ class DriverNode(Node):
             self.stats['step_gaps'] += 1
         self.last_step = msg.step
         nv = core.n
-
-        def opt(a, dtype, fill):
-            return np.asarray(a, dtype=dtype) if len(a) == nv else np.full(nv, fill, dtype=dtype)
         m = SimpleNamespace(step=int(msg.step), time=_t(msg.header.stamp),
                             theta_m=np.asarray(msg.theta_m, dtype=float), current=np.asarray(msg.current, dtype=float),
                             voltage=np.asarray(msg.voltage, dtype=float),
                             seated=np.asarray(msg.seated, dtype=bool), at_stop=np.asarray(msg.at_stop, dtype=bool),
-                            fault=opt(msg.fault, int, 0),
-                            last_impact_velocity=opt(msg.last_impact_velocity, float, np.nan),
-                            impact_count=opt(msg.impact_count, np.int64, 0))
+                            fault=_per_valve(msg.fault, nv, int, 0),
+                            last_impact_velocity=_per_valve(msg.last_impact_velocity, nv, float, np.nan),
+                            impact_count=_per_valve(msg.impact_count, nv, np.int64, 0))
         eng = self.engine if self.engine is not None else EngineInput(0.0, 0.0, 0, None)
         v = core.step(m, eng, now=now)
         self._publish_cmd(msg, v)
@@ -375,7 +377,7 @@ class DriverNode(Node):
         core = self.core
         if core is None:
             return
-        pend = getattr(self, '_pending_cmd', None)
+        pend = self._pending_cmd
         if pend is not None:
             self._pending_cmd = None
             core.set_speed_command(pend)

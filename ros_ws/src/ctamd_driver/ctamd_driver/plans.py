@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctamd_model import ActuatorParams, DriveParams, ValveLimits
+from ctamd_model import ActuatorParams, DriveParams, ValveLimits, cogging_torque, torque_factor
 from ctamd_model.metrics import t_5_95
 
 from .timing import DIRECTIONS, KINDS
@@ -63,6 +63,9 @@ class Plan:
     dt: float = float('nan')
     lead_open: float = float('nan')   # s from contact to the reference lift (set by store)
     lead_close: float = float('nan')
+    # per table row, the external torque the plan counts on (the gas force an exhaust
+    # opening was planned against), N·m; None if negligible (set by store)
+    ext_torque: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def opening(self) -> bool:
@@ -179,6 +182,13 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
     return plan
 
 
+def planned_external_torque(table: np.ndarray, p: ActuatorParams) -> np.ndarray | None:
+    """J·α − T_c − k_f·I of a plan's own table rows; None below 1 % of Kc (a plan without one)."""
+    th, alpha, cur = table[:, 0], table[:, 2], table[:, 4]
+    ext = p.J_eq * alpha - cogging_torque(p, th) - torque_factor(p, th) * cur
+    return ext if np.max(np.abs(ext)) > 1e-2 * p.Kc else None
+
+
 class PlanStore:
     """Validated plans per (kind, direction), each kept for several speeds."""
 
@@ -211,6 +221,7 @@ class PlanStore:
         else:
             plan.lead_close = lead
         plan.resample(self.dt)
+        plan.ext_torque = planned_external_torque(plan.table, self.actuator)
         lst = self._plans[plan.key]
         lst[:] = [p for p in lst if p.engine_speed_rpm != plan.engine_speed_rpm]
         lst.append(plan)

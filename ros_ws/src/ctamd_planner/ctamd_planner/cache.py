@@ -228,8 +228,3 @@ class PlanCache:
             if d < dist:
                 best, dist = e, d
         return best
-
-    def clear_memory(self):
-        with self._lock:
-            self._mem.clear()
-            self._scanned.clear()

@@ -42,13 +42,11 @@ import numpy as np
 from scipy.special import comb
 from scipy.optimize import minimize
 
-from .errors import Infeasible
-from .phase_plane import PhaseGrid, Profile
+from .phase_plane import GAS_TOL, PhaseGrid, Profile
 
 PENALTY = 20.0        # J per unit of normalised violation (multipliers are ~1 J)
 STALL_SCORE = 50.0
-GAS_TOL = 1e-9        # N·m: the gas torque's fixed point on t(θ) is converged
-GAS_PASSES = 40       # it contracts by ~0.3 per pass
+FINAL_GAS_PASSES = 40  # the gas fixed point of the final current (contracts by ~0.3 per pass)
 
 
 def _bernstein(n, u):
@@ -118,13 +116,6 @@ class BernsteinShape:
         m = np.minimum(m, D + np.minimum.accumulate((m - D)[::-1])[::-1])
         return np.maximum(m, 0.0)
 
-    def _motion(self, cur, ext):
-        """ω², |ω|, t and the steps dt along the path for a current on the grid."""
-        g = self.g
-        om2 = g.omega2_of(cur, g.cumwork(ext))
-        omega = np.sqrt(np.maximum(om2, 0.0))
-        return (om2, omega, *g.times(omega))
-
     def current(self, x):
         """(current on the grid, second-half scale a, Profile)."""
         g = self.g
@@ -142,7 +133,7 @@ class BernsteinShape:
             return self.sign * m1, a, None
         # The passes only need the speed along the path (and the time, for the
         # gas force): the full evaluation with voltages and metrics runs once, last.
-        om2, omega, t, dt = self._motion(self.sign * (m1 + a * m2), ext)
+        om2, omega, t, dt = g.motion(self.sign * (m1 + a * m2), ext)
         if gas:
             # The gas work at the first times, counted in the scale before the
             # first limited pass: braking for the far-hump energy without it
@@ -168,18 +159,18 @@ class BernsteinShape:
                 need = g.required_far_work(g.cumwork(ext)[g.i_far])
             cur = self.sign * self.slew_limit(m1 + a * m2, omega)
             da = (need - g.cumwork(g.kf * cur)[g.i_far]) / w2
-            om2, omega, t, dt = self._motion(cur, ext)
+            om2, omega, t, dt = g.motion(cur, ext)
             if abs(da) <= 1e-6 * max(a, 1e-3) and moved <= GAS_TOL:
                 break
             a = max(a + da, 0.0)
         if gas:
             # The profile scored must be the gas fixed point of THIS current (what
             # re-verification computes): converge it, whatever hump speed results.
-            for _ in range(GAS_PASSES):
+            for _ in range(FINAL_GAS_PASSES):
                 new = g.ext_torque(t)
                 moved = float(np.max(np.abs(new - ext)))
                 ext = new
-                om2, omega, t, dt = self._motion(cur, ext)
+                om2, omega, t, dt = g.motion(cur, ext)
                 if moved <= GAS_TOL:
                     break
         prof = g.finish(cur, None, om2, omega, t, dt, ext)
@@ -229,14 +220,13 @@ def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int 
         x, f, ne, nr = _search(shape, c, f0, max_evaluations, tol, restart_evaluations)
         n_eval += ne
         restarts += nr
-        prof = shape.current(x)[2]
+        cur, _, prof = shape.current(x)
         ok = prof is not None and prof.feasible
         if best is None or (ok, -f) > (best[0], -best[2]):
-            best = (ok, x, f)
+            best = (ok, x, f, cur, prof)
         if ok:
             break
-    _, best_x, best_f = best
-    cur, a, prof = shape.current(best_x)
+    _, best_x, best_f, cur, prof = best
     return NMResult(best_x, cur, prof, n_eval, time.perf_counter() - t0, restarts, best_f)
 
 
@@ -255,11 +245,3 @@ def _search(shape: BernsteinShape, x, f, max_evaluations, tol, restart_evaluatio
         if improved < tol * max(abs(f), 1e-6) and restarts >= 2:
             break
     return x, f, n_eval, restarts
-
-
-def explain_infeasible(grid: PhaseGrid, prof: Profile):
-    """Raise Infeasible naming the worst violated limit of a best-effort profile."""
-    name, v = prof.worst()
-    if name == 'stall':
-        raise Infeasible('current_limit', 'the valve cannot be moved over its hump within the drive limits')
-    raise Infeasible(name, f'best plan exceeds the {name} limit by {100 * v:.1f} %')

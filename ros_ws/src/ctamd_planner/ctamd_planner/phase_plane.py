@@ -48,6 +48,8 @@ from ctamd_model import SuiteParams, cogging_potential, lift, torque_factor
 from .errors import Infeasible, InvalidRequest
 
 DIRECTIONS = ('open', 'close')
+GAS_TOL = 1e-9        # N·m: the gas torque's fixed point on t(θ) is converged
+GAS_PASSES = 64
 VALVE_KINDS = ('intake', 'exhaust')
 
 
@@ -192,7 +194,7 @@ class PhaseGrid:
         dens = [4.0, 1.0, 1.0, 1.0, 2.0]   # the start from rest and the final ramp-down need resolution
         total = sum(w * abs(p1 - p0) for w, p0, p1 in zip(dens, pts[:-1], pts[1:]))
         nodes = [np.array([th_start])]
-        for k, (w, p0, p1) in enumerate(zip(dens, pts[:-1], pts[1:])):
+        for w, p0, p1 in zip(dens, pts[:-1], pts[1:]):
             n = max(2, int(round(prob.n_grid * w * abs(p1 - p0) / total)))
             u = np.linspace(0.0, 1.0, n + 1)[1:]
             nodes.append(p0 + (p1 - p0) * u)
@@ -264,6 +266,12 @@ class PhaseGrid:
         w = self.cumwork(self.kf * current)
         return (2.0 / self.a.J_eq) * (self.U[0] - self.U + w + w_ext)
 
+    def motion(self, current, ext):
+        """(ω², |ω|, t, dt) along the path for a current and an external torque on the grid."""
+        om2 = self.omega2_of(current, self.cumwork(ext))
+        omega = np.sqrt(np.maximum(om2, 0.0))
+        return (om2, omega, *self.times(omega))
+
     def evaluate(self, current, didtheta=None, ext=None) -> Profile:
         """Integrate a current-on-grid (zeros past the far hump) into a Profile.
 
@@ -275,20 +283,17 @@ class PhaseGrid:
             # from the full gas force everywhere the iteration contracts by ~0.3 per
             # pass (it may stall the valve on the way): ~20 passes reach 1e-9 N·m
             ext = self.ext_torque(np.zeros_like(self.theta))
-            iters = 64 if self.prob.gas_force_peak > 0 else 1
+            iters = GAS_PASSES if self.prob.gas_force_peak > 0 else 1
         else:
             iters = 1
         for _ in range(iters):
-            w_ext = self.cumwork(ext)
-            om2 = self.omega2_of(current, w_ext)
-            omega = np.sqrt(np.maximum(om2, 0.0))
-            t, dt = self.times(omega)
+            om2, omega, t, dt = self.motion(current, ext)
             if self.prob.gas_force_peak <= 0:
                 break
             # a stalled pass is no verdict: t = ∞ past the stall only drops the
             # (decayed) gas there, and the next pass may well cross the hump
             new = self.ext_torque(t)
-            if np.max(np.abs(new - ext)) < 1e-9:
+            if np.max(np.abs(new - ext)) < GAS_TOL:
                 ext = new
                 break
             ext = new

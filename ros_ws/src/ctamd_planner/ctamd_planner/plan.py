@@ -13,6 +13,7 @@ import numpy as np
 
 from ctamd_model import SWITCH_COUNT, cogging_torque, lift, ohmic_loss, torque_factor
 from ctamd_model.metrics import current_sign
+from ctamd_model.metrics import supply_energy as coil_supply_energy
 
 from .phase_plane import PhaseGrid, Problem, Profile
 
@@ -96,7 +97,7 @@ def supply_energy(p: Problem, t, current, voltage) -> float:
     t, current, voltage = map(np.asarray, (t, current, voltage))
     stored = 0.5 * p.suite.actuator.L * float(current[0]) ** 2
     if dr.topology != 'single_switch':
-        return float(np.trapezoid(voltage * current, t)) + stored
+        return float(coil_supply_energy(t, voltage, current)) + stored
     s = np.sign(current)
     d = np.clip((s * voltage + dr.clamp_voltage) / (dr.bus_voltage + dr.clamp_voltage), 0.0, 1.0)
     return float(np.trapezoid(d * dr.bus_voltage * np.abs(current), t)) + stored

@@ -60,7 +60,6 @@ class _Transcription:
         self.P = P
         self.CW = g.cumwork(g.kf[:, None] * P)        # ∂W/∂x, n × M (W is linear in I)
         self._key = None
-        self.ext = g.ext_torque(np.zeros(n))
         self.nev = 0
 
     def prof(self, x):
@@ -68,13 +67,9 @@ class _Transcription:
         if k != self._key:
             self.nev += 1
             cur = self.P @ x
-            if self.g.prob.gas_force_peak > 0:
-                # the gas fixed point, converged from scratch: from the last
-                # iterate's gas torque SLSQP's line searches failed more often
-                p = self.g.evaluate(cur)
-                self.ext = p.ext_torque
-            else:
-                p = self.g.evaluate(cur, ext=self.ext)
+            # with a gas force its fixed point converges from scratch: from the last
+            # iterate's gas torque SLSQP's line searches failed more often
+            p = self.g.evaluate(cur)
             self._p, self._key = p, k
             self._grads(p, x)
         return self._p

@@ -481,8 +481,9 @@ class PlannerService:
             x0, src = cached.x, f'its own {cached.evaluations}-evaluation run'
         else:
             nb = self.cache.nearest(prob, 'nelder_mead', lambda en: en.x is not None and en.status == 'ok')
-            if nb is None and prob.key() != self._nominal_of(prob).key():
-                nb = self.cache.nearest(self._nominal_of(prob), 'nelder_mead',
+            nominal = self._nominal_of(prob)
+            if nb is None and prob.key() != nominal.key():
+                nb = self.cache.nearest(nominal, 'nelder_mead',
                                         lambda en: en.x is not None and en.status == 'ok', same_speed=True)
             if nb is not None:
                 x0, src = nb.x, f'{nb.rpm:g} rpm'

@@ -22,6 +22,7 @@ import threading
 from typing import Callable
 
 import rclpy
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -34,12 +35,10 @@ class StopFlag:
 
     def __init__(self):
         self.event = threading.Event()
-        self.signal: int | None = None
 
     def __call__(self, signum, _frame):
         if self.event.is_set():
             raise KeyboardInterrupt
-        self.signal = signum
         self.event.set()
 
     def is_set(self) -> bool:
@@ -60,7 +59,6 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     down (cancel background work), ``on_exit(node)`` after it, before the node
     is destroyed (wait for workers, flush, print final counters).
     """
-    from rclpy.exceptions import ParameterException, ParameterUninitializedException
     config_errors = tuple(config_errors) + (ParameterException, ParameterUninitializedException)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()

@@ -39,9 +39,7 @@ class Drive:
     OVER_RANGE_TOL = OVER_RANGE_TOL
 
     def __init__(self, dp: DriveParams, n: int, pwm: bool = False, pwm_frequency: float = 20e3):
-        self.params = dp
         self.n = n
-        self.topology = dp.topology
         self.single = dp.topology == 'single_switch'
         self.unipolar = dp.topology != 'h_bridge'
         self.vbus = dp.bus_voltage
@@ -58,7 +56,6 @@ class Drive:
 
     def reset(self):
         self.s[:] = self.sign
-        self.clamped_total = 0
 
     def sanitize(self, voltage):
         """NaN → 0, ±inf and over-range → clipped to what the drive can apply.
@@ -78,7 +75,6 @@ class Drive:
             u = np.where(np.isnan(u), 0.0, u)
             u = np.clip(u, self.lo, self.hi)
             v = s * u
-            self.clamped_total += count
         return v, count
 
     def trip(self, mask, current):
@@ -104,7 +100,6 @@ class Drive:
             d = np.where(tripped, 0.0, d)
         if self.pwm:
             d = self._pwm_fractions(d, t0, dt, nsub)        # (nsub, n)
-        if self.pwm:
             V = s * (self.lo + d * span)
         else:   # the clipped command itself (exact), or the off-voltage of a tripped valve
             V = s * np.where(tripped, self.lo, u) if any_trip else s * u

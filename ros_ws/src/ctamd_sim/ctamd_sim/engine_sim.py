@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ctamd_model import ParameterError, SuiteParams
+from ctamd_model import ParameterError, SuiteParams, lift
 
 from . import config as _config
 from .crank import Crank
@@ -41,6 +41,10 @@ from .faults import FAULT_CODES, FAULT_NAMES, FAULT_OPEN_CIRCUIT, FAULT_STUCK, F
 from .faults import FAULT_OVERCURRENT_TRIP, FAULT_SENSOR_DROPOUT
 from .plant import SEAT, STOP, Plant
 from .valves import ValveLayout
+
+# the config keys that start valves faulted, and their codes
+INITIAL_FAULTS = (('faults.stuck', FAULT_STUCK), ('faults.open_circuit', FAULT_OPEN_CIRCUIT),
+                  ('faults.sensor_dropout', FAULT_SENSOR_DROPOUT), ('faults.overcurrent_trip', FAULT_OVERCURRENT_TRIP))
 
 
 def default_model_file() -> str:
@@ -147,9 +151,7 @@ class EngineSim:
         self.crank = Crank(cfg['crank.initial_speed_rpm'], cfg['crank.rate_limit'], cfg['crank.initial_angle_deg'])
         self.faults = FaultState(n)
         self._names_index = {nm: i for i, nm in enumerate(self.layout.names)}
-        for key, code in (('faults.stuck', FAULT_STUCK), ('faults.open_circuit', FAULT_OPEN_CIRCUIT),
-                          ('faults.sensor_dropout', FAULT_SENSOR_DROPOUT),
-                          ('faults.overcurrent_trip', FAULT_OVERCURRENT_TRIP)):
+        for key, code in INITIAL_FAULTS:
             for nm in cfg[key]:
                 if nm not in self._names_index:
                     raise ParameterError(f'sim config {key}: unknown valve {nm!r}')
@@ -209,22 +211,14 @@ class EngineSim:
         self.plant.set_stuck(np.zeros(n, dtype=bool))
         seat = cfg['initial_position'] == 'seat'
         self.plant.set_state(p.theta_m_seat if seat else p.theta_m_stop, 0.0, 0.0)
-        for arr in (self.plant.e_ohmic, self.plant.e_bus, self.plant.e_clamp):
-            arr[:] = 0.0
-        self.plant.gas_t0 = np.full(n, -np.inf)
-        self.plant.gas_armed = np.zeros(n, dtype=bool)
-        self.plant.gas_any = False
-        self.plant.impacts.clear()
-        self.plant.releases.clear()
+        self.plant.reset_run()
         self.drive.reset()
         self.sensors.reset()
         self.gas.reset()
         self.crank.reset()
         self.faults.clear()
         self._codes = self.faults.codes()
-        for key, code in (('faults.stuck', FAULT_STUCK), ('faults.open_circuit', FAULT_OPEN_CIRCUIT),
-                          ('faults.sensor_dropout', FAULT_SENSOR_DROPOUT),
-                          ('faults.overcurrent_trip', FAULT_OVERCURRENT_TRIP)):
+        for key, code in INITIAL_FAULTS:
             for nm in cfg[key]:
                 self._apply_fault(self._names_index[nm], code)
         self.impacts: deque[ImpactEvent] = deque(maxlen=cfg['impact_log_max'] or None)
@@ -261,7 +255,7 @@ class EngineSim:
     @property
     def true_state(self) -> TrueState:
         pl = self.plant
-        return TrueState(pl.th.copy(), pl.om.copy(), pl.I.copy(), self.params.r * (pl.th - pl.th_seat),
+        return TrueState(pl.th.copy(), pl.om.copy(), pl.I.copy(), lift(self.params, pl.th),
                          pl.latched.copy())
 
     @property
@@ -460,7 +454,6 @@ class EngineSim:
         nclamp = drive_zoh(v, *dargs)
         if nclamp:
             self.counters['clamped_commands'] += nclamp
-            drive.clamped_total += nclamp
         cond_a = self._kones if cond is None else cond
         sig = sig_a if (drive.unipolar or f.tripped.any()) else None
 

@@ -56,6 +56,3 @@ class FaultState:
         for c in reversed(PRIORITY):
             out[self.masks[c]] = c
         return out
-
-    def any(self) -> bool:
-        return any(m.any() for m in self.masks.values())

@@ -63,7 +63,6 @@ class Plant:
         self.Kc, self.Kt = p.Kc, p.Kt
         self.cs, self.es = cs, es
         self.R, self.invL, self.invJ = p.R, 1.0 / p.L, 1.0 / p.J_eq
-        self.r = p.r
         self.th_seat, self.th_stop = p.theta_m_seat, p.theta_m_stop
         self.e = float(restitution)
         self.latch_omega = float(latch_velocity) / p.r
@@ -79,17 +78,26 @@ class Plant:
         self.stuck = np.zeros(n, dtype=bool)
         self.free = np.ones(n)
         self.any_latched = False
+        self.e_ohmic = np.zeros(n)
+        self.e_bus = np.zeros(n)
+        self.e_clamp = np.zeros(n)
+        self.impacts = []      # raw events (t, valve index, side, ω at contact) since last drain
+        self.releases = []     # (t, valve index, side) since last drain
+        self.reset_run()
+
+    def reset_run(self):
+        """No energy integrated, no gas force, no events logged (the state is set_state's)."""
+        n = self.n
         # blow-down start time per valve: -inf none, +inf not yet (the closed valve is
         # pressed on its seat by the full force), finite: leaving the seat started it
         self.gas_t0 = np.full(n, -np.inf)
         self.gas_armed = np.zeros(n, dtype=bool)
         self.gas_any = False
-        self.e_ohmic = np.zeros(n)
-        self.e_bus = np.zeros(n)
-        self.e_clamp = np.zeros(n)
+        for arr in (self.e_ohmic, self.e_bus, self.e_clamp):
+            arr[:] = 0.0
         self._cache = None
-        self.impacts = []      # raw events (t, valve index, side, ω at contact) since last drain
-        self.releases = []     # (t, valve index, side) since last drain
+        self.impacts.clear()
+        self.releases.clear()
 
     # -- state -------------------------------------------------------------
     def set_state(self, theta_m, omega_m=0.0, current=0.0, latched=None):
@@ -396,9 +404,3 @@ class Plant:
 
     def magnetic_energy(self):
         return 0.5 * self.p.L * self.I ** 2
-
-
-def natural_period(p: ActuatorParams) -> float:
-    """Small-swing period about the mid-stroke detent, s."""
-    from ctamd_model import cogging_stiffness
-    return 2 * math.pi * math.sqrt(p.J_eq / float(cogging_stiffness(p, 0.0)))
