@@ -25,7 +25,6 @@ warm-started Nelder–Mead solve).  The node is stopped with SIGINT, then SIGTER
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import statistics
@@ -45,15 +44,6 @@ from ctamd_model import SuiteParams  # noqa: E402
 from ctamd_planner.cache import PlanCache  # noqa: E402
 from ctamd_planner.errors import PlannerError  # noqa: E402
 from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig  # noqa: E402
-
-
-def _harness():
-    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id) in tests/sim/nodeproc.py."""
-    if 'nodeproc' not in sys.modules:
-        spec = importlib.util.spec_from_file_location('nodeproc', REPO / 'tests' / 'sim' / 'nodeproc.py')
-        sys.modules['nodeproc'] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules['nodeproc'])
-    return sys.modules['nodeproc']
 
 
 def pct(values, q):
@@ -148,7 +138,8 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from ctamd_interfaces.srv import PlanTrajectory
-    h = _harness()
+    sys.path.append(str(REPO / 'tests' / 'sim'))     # the suite's process helpers
+    import nodeproc as h
     exe = REPO / 'ros_ws' / 'install' / 'ctamd_planner' / 'lib' / 'ctamd_planner' / 'planner_node'
     if not exe.is_file():
         raise SystemExit(f'{exe} is not built: bash scripts/setup.sh')
@@ -169,10 +160,7 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
     cli = node.create_client(PlanTrajectory, 'plan_trajectory', qos_profile=qos)
     out = {'cached': [], 'uncached': [], 'errors': []}
     try:
-        t_end = time.monotonic() + 30
-        while not cli.service_is_ready() and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
-        if not cli.service_is_ready():
+        if not h.spin_until(ex, cli.service_is_ready, 30.0, 0.1):
             raise SystemExit(f'planner_node did not come up; log {logf}')
 
         def call(rpm, d, timeout=900.0):
@@ -180,9 +168,7 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
             r.engine_speed_rpm, r.valve_kind, r.direction = float(rpm), 'intake', d
             t0 = time.perf_counter()
             f = cli.call_async(r)
-            deadline = time.monotonic() + timeout
-            while not f.done() and time.monotonic() < deadline:
-                ex.spin_once(timeout_sec=0.01)
+            h.spin_until(ex, f.done, timeout, 0.01)
             dt = time.perf_counter() - t0
             res = f.result() if f.done() else None
             return dt, res

@@ -34,7 +34,7 @@ for pkg in ('ctamd_sim', 'ctamd_model'):
     p = str(REPO / 'ros_ws' / 'src' / pkg)
     if p not in sys.path:
         sys.path.append(p)
-sys.path.insert(0, str(REPO / 'tests' / 'sim'))
+sys.path.append(str(REPO / 'tests' / 'sim'))
 
 import numpy as np  # noqa: E402
 

@@ -7,7 +7,6 @@ stopped by PID with SIGINT, then SIGTERM (SIGKILL only if both are ignored).
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -16,11 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
-if 'nodeproc' not in sys.modules:
-    _spec = importlib.util.spec_from_file_location('nodeproc', ROOT / 'tests' / 'sim' / 'nodeproc.py')
-    sys.modules['nodeproc'] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules['nodeproc'])
-nodeproc = sys.modules['nodeproc']
+sys.path.append(str(ROOT / 'tests' / 'sim'))    # appended: this folder's own conftest wins
+import nodeproc  # noqa: E402
 
 
 @pytest.fixture(scope='session')

@@ -5,6 +5,7 @@ Plans are cached per pytest session in one folder (CTAMD_TEST_PLAN_CACHE
 overrides it), so the speed grid is solved once.
 """
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,29 +16,16 @@ pytest.importorskip('ctamd_interfaces.msg')
 
 from ctamd_bringup.suite import default_params_file  # noqa: E402
 
+sys.path.append(str(Path(__file__).resolve().parents[1] / 'sim'))   # the suite's process helpers
+from nodeproc import unique_domain_id  # noqa: E402
+
 GRID = [1500.0, 3000.0, 6000.0]
-
-
-def free_domain() -> int:
-    """A domain id no DDS participant on this machine binds a port of (7400 + 250·D ...)."""
-    ports = set()
-    for f in ('/proc/net/udp', '/proc/net/udp6'):
-        try:
-            for ln in Path(f).read_text().splitlines()[1:]:
-                ports.add(int(ln.split()[1].rsplit(':', 1)[1], 16))
-        except OSError:
-            pass
-    for i in range(101):
-        d = 1 + (os.getpid() * 7 + 41 * i) % 101
-        if not any(7400 + 250 * d <= p < 7650 + 250 * d for p in ports):
-            return d
-    return 1 + os.getpid() % 101
 
 
 @pytest.fixture(autouse=True)
 def ros_domain(monkeypatch):
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(free_domain()))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(unique_domain_id()))
 
 
 @pytest.fixture(scope='session')

@@ -1,8 +1,8 @@
 """Fixtures for the planner node tests (planner_node as a real process).
 
-Process handling is the suite's shared harness (tests/conftest.py when it
-exists, else tests/sim/conftest.py): NodeProcess (SIGINT → SIGTERM, by PID),
-ros_env (LOCALHOST discovery, this test's ROS_DOMAIN_ID), unique_domain_id.
+Process handling is the suite's shared harness, tests/sim/nodeproc.py:
+NodeProcess (SIGINT → SIGTERM, by PID), ros_env (LOCALHOST discovery, this
+test's ROS_DOMAIN_ID), unique_domain_id, spin_until.
 
 Solving is kept cheap: the node runs with a small Nelder–Mead budget and starts
 from a pre-solved cache of its speed grid (solved here in-process once, kept in
@@ -12,7 +12,6 @@ is copied for each node, so the "uncached" speeds of one run stay uncached.
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import sys
@@ -25,19 +24,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _load_harness():
-    """The suite's process helpers (NodeProcess, ros_env, unique_domain_id) in tests/sim/nodeproc.py."""
-    if 'nodeproc' not in sys.modules:
-        spec = importlib.util.spec_from_file_location('nodeproc', REPO / 'tests' / 'sim' / 'nodeproc.py')
-        sys.modules['nodeproc'] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules['nodeproc'])
-    return sys.modules['nodeproc']
-
-
-harness = _load_harness()
-NodeProcess, ros_env, unique_domain_id, node_command = (harness.NodeProcess, harness.ros_env,
-                                                        harness.unique_domain_id, harness.node_command)
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+sys.path.append(str(REPO / 'tests' / 'sim'))    # appended: this folder's own conftest wins
+from nodeproc import NodeProcess, ros_env, spin_until, unique_domain_id  # noqa: E402,F401
 
 NODE_BUDGET = 1500              # Nelder–Mead evaluations in the node tests (≈ 2–4 s a solve)
 GRID = (3000.0, 6000.0)         # pre-solved speeds
@@ -75,10 +63,6 @@ def have_ros():
     return exe
 
 
-def planner_command(have_ros) -> list[str]:
-    return [str(have_ros)]
-
-
 def copy_cache(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst, dirs_exist_ok=True)
     return dst
@@ -105,12 +89,7 @@ class Client:
         self.cli = self.node.create_client(PlanTrajectory, 'plan_trajectory', qos_profile=qos)
 
     def spin_until(self, pred, timeout: float, step: float = 0.02) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred():
-                return True
-            self.ex.spin_once(timeout_sec=step)
-        return pred()
+        return spin_until(self.ex, pred, timeout, step)
 
     def wait_for_service(self, timeout=30.0) -> bool:
         return self.spin_until(self.cli.service_is_ready, timeout, 0.1)

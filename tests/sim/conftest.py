@@ -1,8 +1,7 @@
 """Fixtures for the node tests; the process helpers live in nodeproc.py."""
 import pytest
 
-from nodeproc import (REPO, NodeProcess, domain_busy, node_command, ros_env, spin_until,  # noqa: F401
-                      unique_domain_id)
+from nodeproc import unique_domain_id
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ pytest cache off) in $CTAMD_DRIVER_TEST_CACHE, default
 of the planner's source (so a planner change re-solves, a stale plan is never
 used).
 """
+import dataclasses
 import hashlib
 import os
 import pickle
@@ -125,10 +126,7 @@ def plans_6000(plan_cache):
     out = []
     for d in ('open', 'close'):
         base = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
-        out.append(base)
-        ex = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
-        ex.valve_kind = 'exhaust'
-        out.append(ex)
+        out += [base, dataclasses.replace(base, valve_kind='exhaust')]
     return out
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[4] / 'tests' / 'sim'))
+sys.path.append(str(Path(__file__).resolve().parents[4] / 'tests' / 'sim'))
 from nodeproc import ros_env, unique_domain_id  # noqa: E402
 
 pytest.importorskip('rclpy')
