@@ -340,7 +340,14 @@ def _describe(req) -> str:
         return '?'
 
 
+GIL_SWITCH_INTERVAL_S = 5e-4
+
+
 def _make_node() -> PlannerNode:
+    # Solves run in threads beside the executor.  With CPython's default 5 ms GIL
+    # switch interval a solve starved the executor's thread: a cached request
+    # waited up to 0.5 s behind a 0.6 s solve.  At 0.5 ms it answers in 13-52 ms.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     node = PlannerNode()
     node.start()
     return node
