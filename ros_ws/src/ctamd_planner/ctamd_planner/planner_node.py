@@ -37,9 +37,13 @@ from ctamd_model import ParameterError, SuiteParams
 from ctamd_runtime.run import run_node
 
 from .cache import PlanCache, default_cache_dir, planner_version
-from .errors import INTERNAL_ERROR, SUCCESS, PlannerError, SolverFailed
+from .errors import PlannerError, SolverFailed, result_code
 from .phase_plane import DIRECTIONS, VALVE_KINDS
-from .service import METHODS, PlannerService, PlanRequest, Served, ServiceConfig, SolveScheduler
+from .scheduler import SolveScheduler
+from .service import PlannerService, PlanRequest, Served, ServiceConfig
+from .solvers import METHODS
+
+SUCCESS, INTERNAL_ERROR = result_code(None), result_code(Exception())
 
 _D, _I, _S, _B, _DA = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
                        ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL,
@@ -261,7 +265,7 @@ class PlannerNode(Node):
         return resp
 
     def _handle(self, req) -> Served:
-        job = self.svc.resolve(PlanRequest.from_msg(req))
+        job = self.svc.resolve(PlanRequest.from_fields(req))
         solved = self.svc.lookup(job)
         if solved is None:
             with self._waiting_lock:

@@ -10,17 +10,23 @@ import time
 import numpy as np
 import pytest
 
+from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import SuiteParams, lift
 from ctamd_model.metrics import t_5_95
-from ctamd_planner import service as service_mod
 from ctamd_planner.cache import PlanCache
-from ctamd_planner.errors import (INFEASIBLE, INVALID_REQUEST, SOLVER_FAILED, Infeasible, PlannerError,
-                                  SolverFailed)
+from ctamd_planner.errors import Infeasible, InvalidRequest, PlannerError, SolveAborted, SolverFailed, result_code
 from ctamd_planner.phase_plane import Problem
 from ctamd_planner.reference import ReferenceResult
-from ctamd_planner.service import (PlannerService, PlanRequest, ServiceConfig, SolveAborted, SolveScheduler,
-                                   check_samples)
+from ctamd_planner.scheduler import SolveScheduler
+from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig
+from ctamd_planner.solvers import SOLVERS, Solved, Solver, register
+from ctamd_planner.solvers import runs as runs_mod
+from ctamd_planner.solvers.baseline import baseline_plan
+from ctamd_planner.verify import check_samples
 from sim import simulate_voltage
+
+R = PlanTrajectory.Response
+INVALID_REQUEST, INFEASIBLE, SOLVER_FAILED = R.INVALID_REQUEST, R.INFEASIBLE, R.SOLVER_FAILED
 
 BUDGET = 1200
 NAN, INF = float('nan'), float('inf')
@@ -101,7 +107,41 @@ def test_bad_requests_are_typed_errors(tmp_path, fields, code, text):
         svc.resolve(PlanRequest(**kw))
     assert e.value.code == code, str(e.value)
     assert text in str(e.value)
+    if code == INVALID_REQUEST:
+        assert e.value.field == list(fields)[-1]         # the offending field is the last one given
     assert svc.stats['solves'] == 0
+
+
+def test_result_codes_are_the_message_constants():
+    assert result_code(None) == R.SUCCESS
+    assert InvalidRequest('x', 'f').code == R.INVALID_REQUEST
+    assert Infeasible('bus_voltage', 'x').code == R.INFEASIBLE
+    assert SolveAborted('x').code == SolverFailed('x').code == R.SOLVER_FAILED
+    assert PlannerError('x').code == result_code(ValueError('x')) == R.INTERNAL_ERROR
+
+
+def test_a_registered_solver_is_served_by_its_name(tmp_path):
+    class Echo(Solver):           # the baseline under another name
+        name = 'test_echo'
+
+        def lookup(self, job):
+            return Solved(baseline_plan(job.problem), self.name, False)
+
+        def solve(self, job, guard):
+            return self.lookup(job)
+
+    register(Echo)
+    try:
+        with pytest.raises(ValueError):
+            register(Echo)
+        svc, _ = make(tmp_path)
+        s = svc.plan(PlanRequest(6000.0, 'intake', 'open', 'test_echo'))
+        assert s.solved.method == 'test_echo' and s.message.startswith('test_echo intake/open')
+        assert s.metrics['ohmic_loss'] == svc.plan(PlanRequest(6000.0, 'intake', 'open', 'baseline')).metrics['ohmic_loss']
+    finally:
+        SOLVERS.pop('test_echo')
+    with pytest.raises(InvalidRequest):
+        PlanRequest(6000.0, 'intake', 'open', 'test_echo')
 
 
 def test_one_sign_drive_of_the_wrong_sign_is_infeasible(tmp_path):
@@ -286,7 +326,7 @@ def test_above_the_feasible_speed_range(solved, cache_dir):
 def test_nelder_mead_miss_falls_back_to_the_reference(solved, cache_dir, monkeypatch):
     svc0, first = solved
     good = svc0.cache.get(first.job.problem, 'nelder_mead')
-    real_nm = service_mod.nelder_mead
+    real_nm = runs_mod.nelder_mead
 
     def weak_nm(grid, x0=None, max_evaluations=0, **kw):
         r = real_nm(grid, x0=None, max_evaluations=1)
@@ -297,8 +337,8 @@ def test_nelder_mead_miss_falls_back_to_the_reference(solved, cache_dir, monkeyp
         prof = grid.evaluate(good.current)
         return ReferenceResult(good.current, prof, 42, 0.1, True, 'fake')
 
-    monkeypatch.setattr(service_mod, 'nelder_mead', weak_nm)
-    monkeypatch.setattr(service_mod, 'reference_optimum', fake_reference)
+    monkeypatch.setattr(runs_mod, 'nelder_mead', weak_nm)
+    monkeypatch.setattr(runs_mod, 'reference_optimum', fake_reference)
     for fallback, expect in ((True, 'reference'), (False, None)):
         svc, _ = make(None, fallback_to_reference=fallback)      # memory-only cache
         req = PlanRequest(3000.0, 'intake', 'open')
@@ -379,7 +419,7 @@ def test_reference_miss_on_a_feasible_problem_is_solver_failed(solved, monkeypat
         prof = grid.evaluate(0.5 * good.current)            # crosses the hump too slowly: infeasible
         return ReferenceResult(0.5 * good.current, prof, 7, 0.1, False, 'Iteration limit reached')
 
-    monkeypatch.setattr(service_mod, 'reference_optimum', failing_reference)
+    monkeypatch.setattr(runs_mod, 'reference_optimum', failing_reference)
     svc, _ = make(None)
     svc.cache.put(first.job.problem, 'nelder_mead', good)   # Nelder–Mead has a feasible plan here
     req = PlanRequest(3000.0, 'intake', 'open', 'reference')
@@ -399,7 +439,7 @@ def test_nelder_mead_plan_reports_its_reference_gap_once_known(solved, monkeypat
         prof.loss = good.loss / 1.05
         return ReferenceResult(good.current, prof, 5, 0.1, True, 'fake')
 
-    monkeypatch.setattr(service_mod, 'reference_optimum', reference_95)
+    monkeypatch.setattr(runs_mod, 'reference_optimum', reference_95)
     svc, _ = make(None)
     svc.cache.put(first.job.problem, 'nelder_mead', good)
     req = PlanRequest(3000.0, 'intake', 'open')
