@@ -206,25 +206,37 @@ def test_cached_speed_answers_while_an_uncached_solve_runs(planner):
 
 
 def test_latched_topic_reaches_a_late_subscriber(planner):
+    """A subscriber that joins late gets, per (valve kind, direction), the plan served last.
+
+    Deterministic whatever ran before: the test itself serves one known plan per
+    pair just before it subscribes, so the newest message of each pair's history
+    is known (the planner keeps a transient-local history per pair).
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from ctamd_interfaces.msg import ValveTrajectory
     c = planner.client
+    want = {('intake', 'open'), ('intake', 'close'), ('exhaust', 'open'), ('exhaust', 'close')}
+    for kind, direction in sorted(want):
+        r = c.call(engine_speed_rpm=6000.0, valve_kind=kind, direction=direction)
+        assert r.code == SUCCESS and r.from_cache, r.message
     got = []
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     sub = c.node.create_subscription(ValveTrajectory, 'planned_trajectory', got.append, qos)
-    want = {('intake', 'open'), ('intake', 'close'), ('exhaust', 'open'), ('exhaust', 'close')}
     try:
-        assert c.spin_until(lambda: want <= {(m.valve_kind, m.direction) for m in got}, 20.0), \
+        assert c.spin_until(lambda: want <= {(m.valve_kind, m.direction) for m in got}, 60.0), \
             [(m.valve_kind, m.direction, m.engine_speed_rpm) for m in got]
+        c.spin_until(lambda: False, 0.5)        # let the rest of each history arrive
     finally:
         c.node.destroy_subscription(sub)
     for m in got:
         assert len(m.time) == len(m.current) == len(m.lift) >= 3
         assert m.method in ('nelder_mead', 'reference', 'baseline')
-    # the latest of the busiest pair is among what the late joiner got
-    assert any(m.valve_kind == 'intake' and m.direction == 'close' and m.engine_speed_rpm == 6000.0 for m in got)
+    newest = {}
+    for m in got:                               # each pair's history arrives oldest first
+        newest[(m.valve_kind, m.direction)] = m
+    assert {pair: m.engine_speed_rpm for pair, m in newest.items()} == {pair: 6000.0 for pair in want}
 
 
 def test_presolve_logged_progress(planner):
