@@ -13,7 +13,7 @@
 #
 # Environment knobs: CTAMD_PYTHON=/path/to/python3.x  (interpreter to use),
 #                    CTAMD_COLCON_ARGS="..."          (extra `colcon build` args).
-# ROS 2 comes from the PyPI ros-jazzy-* wheels (see shared DESIGN §4); for a
+# ROS 2 comes from the PyPI ros-jazzy-* wheels (see docs/design.md, part 3); for a
 # real /opt/ros/jazzy install see README.md, "Set-up".
 set -euo pipefail
 

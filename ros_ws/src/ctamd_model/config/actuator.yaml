@@ -1,4 +1,4 @@
-# CTAMD actuator, drive and valve limits (paper Table 1 and DESIGN.md §2).
+# CTAMD actuator, drive and valve limits (paper Table 1; the model: docs/design.md).
 # Every key is optional; missing keys take these defaults.  SI units.
 actuator:
   J: 8.75e-6            # rotor inertia, kg·m² (Table 1: 8.75 kg·mm²)

@@ -1,4 +1,4 @@
-"""CTAMD actuator physics: pure numpy/scipy, no rclpy.  See DESIGN.md §2."""
+"""CTAMD actuator physics: pure numpy/scipy, no rclpy.  See docs/design.md, part 1."""
 from .dynamics import (InverseResult, cogging_potential, cogging_stiffness, cogging_torque,
                        electrical_torque, inverse_current, inverse_dynamics, mechanical_energy,
                        state_derivative, torque_factor)

@@ -1,4 +1,4 @@
-"""Torque maps, forward and inverse dynamics of the CTAMD (DESIGN.md §2).
+"""Torque maps, forward and inverse dynamics of the CTAMD (docs/design.md §1.3–1.5).
 
     J_eq·θ̈m = T_c(θe) + Kt·I·f_e(θe) + T_d
     L·dI/dt  = V − R·I − Kt·f_e(θe)·θ̇m          (back-EMF)

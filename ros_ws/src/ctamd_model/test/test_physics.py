@@ -73,7 +73,7 @@ def test_small_swing_period_matches_sqrt_J_over_k():
     crossings = sol.t_events[0]
     period = np.mean(np.diff(crossings))
     assert period == pytest.approx(expected, rel=1e-4)
-    assert expected / 2 == pytest.approx(3.3e-3, rel=0.01)  # DESIGN: ≈3.3 ms half period
+    assert expected / 2 == pytest.approx(3.3e-3, rel=0.01)  # docs/design.md §1.1: ≈3.3 ms half period
 
 
 def test_lift_range_is_zero_to_about_8_1_mm():

@@ -28,7 +28,7 @@ Conventions
 stop → seat (d = −1).  The valve starts at rest on its contact (t = 0 when it
 leaves it; the coil is pre-charged to I(θ0) before), crosses the near cogging
 hump, swings through mid-stroke, crosses the far hump at a small planned speed
-``hump_velocity`` (so it latches robustly, DESIGN §2) and falls on the far
+``hump_velocity`` (so it latches robustly, docs/design.md §1.9) and falls on the far
 contact with the current already back at zero: past the far hump I = 0.
 
 An external torque (the exhaust gas force at opening, F(t) = F_peak·e^(−t/τ)
@@ -222,7 +222,7 @@ class PhaseGrid:
         self.imax = prob.suite.drive.current_limit
         self.landing_max = prob.suite.limits.landing_velocity_max
         # The contact carries the cogging torque and, at exhaust opening, the gas
-        # force pressing the valve on its seat (DESIGN §2): the coil current can
+        # force pressing the valve on its seat (docs/design.md §1.11): the coil current can
         # build up until the motor torque exceeds both.
         hold = abs(float(a.Kc * a.cogging_shape(pp * th_start))) + prob.gas_force_peak * a.r
         self.breakaway = hold / abs(float(self.kf[0]))

@@ -1,6 +1,6 @@
 """sim_node: thin ROS 2 wiring around :class:`ctamd_sim.EngineSim`.
 
-Lock-step protocol (DESIGN.md §3), mode ``lock_step`` (default):
+Lock-step protocol (docs/design.md §2.4), mode ``lock_step`` (default):
 
 1. the sim publishes ``actuator/state`` (ActuatorState, ``step`` = k,
    ``header.stamp`` = k·dt) and ``/clock`` for step k (and ``engine/state``

@@ -109,7 +109,7 @@ def test_release_from_seat_swings_to_stop_in_natural_time(kick):
 
 def test_free_swing_5_95_time():
     """The free swing from rest on the hump: 5–95 % of the seat→stop lift (stops at ±92° el)
-    takes 5.80 ms by quadrature (DESIGN §2 quotes 'about 5.3 ms'), and the sim agrees."""
+    takes 5.80 ms by quadrature (docs/design.md §4: first estimated at 'about 5.3 ms'), and the sim agrees."""
     lo = P.theta_m_seat + 0.05 * (P.theta_m_stop - P.theta_m_seat)
     hi = P.theta_m_seat + 0.95 * (P.theta_m_stop - P.theta_m_seat)
     E_hump = float(cogging_potential(P, math.radians(P.hump_e_deg) / P.pole_pairs))
