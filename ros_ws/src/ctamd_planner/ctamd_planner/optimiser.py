@@ -13,7 +13,7 @@ normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop):
   reference optimum has zero slope (I ∝ θe² there);
 - a Bernstein polynomial with non-negative coefficients stays between its
   coefficients and cannot wiggle, so Nelder–Mead's moves change the shape
-  gently (natural splines of the knot values, tried first, did not: see README);
+  gently (natural splines of the knot values, tried first, did not: docs/planner-research.md);
 - the brake scale ``a`` is not searched but solved in closed form so the valve
   crosses the far hump at exactly ``hump_velocity`` (the work is linear in a);
 - the result passes a vectorised voltage slew limiter, so the rise off the
