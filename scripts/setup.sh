@@ -14,7 +14,7 @@
 # Environment knobs: CTAMD_PYTHON=/path/to/python3.x  (interpreter to use),
 #                    CTAMD_COLCON_ARGS="..."          (extra `colcon build` args).
 # ROS 2 comes from the PyPI ros-jazzy-* wheels (see docs/design.md, part 3); for a
-# real /opt/ros/jazzy install see README.md, "Set-up".
+# real /opt/ros/jazzy install see docs/running.md.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
