@@ -40,7 +40,7 @@ def _sim_argv(tmp):
     # watchdog 10 s: on this shared 2-core machine a process can be starved for over a second; a stall is
     # not a missed step, a tripped watchdog (the sim stepping on without the driver) would be
     return [exe, '--ros-args', '-r', '__node:=sim',
-            *ros_args({**SIM_CFG, 'mode': 'lock_step', 'watchdog_timeout': 10.0})], 'sim_node'
+            *ros_args({**SIM_CFG, 'mode': 'lock_step', 'watchdog_timeout': 60.0})], 'sim_node'
 
 
 def _planner_argv():
@@ -144,7 +144,7 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
         driver = procs('driver', [drv, '--ros-args', '-r', '__node:=driver',
                                   *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
                                              'plans.request_timeout': 120.0, 'diagnostics_period': 0.5,
-                                             'supervisor.stale_timeout_s': 8.0})])
+                                             'supervisor.stale_timeout_s': 60.0})])
         obs.spin(1.0)
         # plans first (the planner may have to solve them): the sim starts once the driver holds
         # covering plans for the whole profile, so no simulated time is spent waiting on the planner

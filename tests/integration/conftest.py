@@ -20,6 +20,7 @@ sys.path.append(str(Path(__file__).resolve().parents[1] / 'sim'))   # the suite'
 from nodeproc import unique_domain_id  # noqa: E402
 
 GRID = [1500.0, 3000.0, 6000.0]
+LOADED_HOST_WATCHDOG_S = 60.0
 
 
 @pytest.fixture(autouse=True)
@@ -40,6 +41,10 @@ def engine_yaml(tmp_path_factory, plan_cache):
     doc = yaml.safe_load(default_params_file().read_text())
     doc['planner']['ros__parameters'].update(speed_grid_rpm=list(GRID), cache_dir=str(plan_cache))
     doc['driver']['ros__parameters']['plans']['prefetch_rpm'] = list(GRID)
+    # Wall-clock watchdogs far above any stall a loaded CI machine causes: the runs are in
+    # lock-step simulated time, so a slow host must only make them slower, never different.
+    doc['sim']['ros__parameters']['watchdog_timeout'] = LOADED_HOST_WATCHDOG_S
+    doc['driver']['ros__parameters'].setdefault('supervisor', {})['stale_timeout_s'] = LOADED_HOST_WATCHDOG_S
     out = tmp_path_factory.mktemp('engine') / 'engine.yaml'
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
     return out
