@@ -13,6 +13,14 @@ cleaning up forces the exit (KeyboardInterrupt, code 130).
 Exit codes: 0 after a signal or when the node says it is finished, 2 for a
 configuration error (a one-line message, no traceback), 1 for a real crash
 (the traceback is printed).
+
+Parameters: ``declare_schema(node, SCHEMA)`` declares one ROS parameter per
+entry of a :class:`ctamd_runtime.schema.Schema` (descriptor with type,
+description and unit, range, choices, read-only unless ``live``), reads them
+and returns the validated flat config; a bad value raises ConfigError, which
+``run_node`` turns into exit 2 with one line.  ``watch_schema(node, SCHEMA,
+apply)`` then validates every ``ros2 param set`` against the schema and hands
+the live ones to ``apply(name, value)``.
 """
 from __future__ import annotations
 
@@ -22,12 +30,100 @@ import threading
 from typing import Callable
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+
+from .schema import ConfigError, Param, Schema
 
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
 CONFIG_ERROR = 2
+_INT64 = (-2 ** 63, 2 ** 63 - 1)
+_ROS_TYPE = {'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE,
+             'str': Parameter.Type.STRING, 'bool[]': Parameter.Type.BOOL_ARRAY,
+             'int[]': Parameter.Type.INTEGER_ARRAY, 'float[]': Parameter.Type.DOUBLE_ARRAY,
+             'str[]': Parameter.Type.STRING_ARRAY}
+
+
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ParameterDescriptor ``ros2 param describe`` shows for ``p``."""
+    d = ParameterDescriptor(name=p.name, type=_ROS_TYPE[p.type_name].value, description=p.text,
+                            read_only=not p.live)
+    if p.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(str(c) for c in p.choices)
+    elif p.is_list and p.rule:
+        d.additional_constraints = f'each element {p.rule}'
+    if not p.is_list and p.scalar_type is float and (p.lo is not None or p.hi is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(p.lo) if p.lo is not None else -float('inf'),
+            to_value=float(p.hi) if p.hi is not None else float('inf'), step=0.0)]
+    if not p.is_list and p.scalar_type is int and (p.lo is not None or p.hi is not None):
+        d.integer_range = [IntegerRange(from_value=int(p.lo) if p.lo is not None else _INT64[0],
+                                        to_value=int(p.hi) if p.hi is not None else _INT64[1], step=1)]
+    return d
+
+
+def _ros_value(v):
+    """A parameter value as the schema takes it (arrays as lists)."""
+    return v if v is None or isinstance(v, (bool, int, float, str)) else list(v)
+
+
+def _read(node, name: str):
+    try:
+        return _ros_value(node.get_parameter(name).value)
+    except ParameterUninitializedException:
+        return None     # an optional parameter nobody set
+
+
+def declare_schema(node, schema: Schema) -> dict:
+    """Declare every parameter of ``schema`` on ``node``, read them, return the validated flat config.
+
+    Parameters the node already has (``use_sim_time``, which rclpy declares)
+    get the schema's descriptor.  A value of the wrong type or out of range, or
+    a failed cross-field check, raises :class:`ConfigError` naming the key.
+    """
+    for p in schema:
+        d = descriptor(p)
+        try:
+            if node.has_parameter(p.name):
+                node.set_descriptor(p.name, d)
+            else:
+                node.declare_parameter(p.name, _ROS_TYPE[p.type_name] if p.optional else p.fresh_default(), d)
+        except ParameterException as e:
+            hint = ' (write a float with a decimal point, e.g. 20000.0)' if p.scalar_type is float else ''
+            raise ConfigError(f'{schema.name} config {p.name}: {e}{hint}') from None
+    return schema.resolve({p.name: _read(node, p.name) for p in schema})
+
+
+def watch_schema(node, schema: Schema, apply: Callable[[str, object], None]):
+    """Validate every parameter change against ``schema``; hand the live ones to ``apply(name, value)``.
+
+    Call it after :func:`declare_schema` (rclpy runs these callbacks for
+    declarations too).  A read-only parameter, a bad value or a failed
+    cross-field check fails the ``set_parameters`` request with the reason; an
+    exception from ``apply`` fails it too (ValueError, as its message).
+    Parameters outside the schema are left to the node's other callbacks.
+    Returns the callback handle (for ``node.remove_on_set_parameters_callback``).
+    """
+    def on_set(params) -> SetParametersResult:
+        mine = [p for p in params if p.name in schema]
+        try:
+            for p in mine:
+                if not schema[p.name].live:
+                    raise ConfigError(f'{p.name} is read-only: it is read once at start-up (restart the node '
+                                      'with the new value)')
+            changes = {p.name: _ros_value(p.value) for p in mine}
+            base = {q.name: _read(node, q.name) for q in schema}
+            cfg = schema.resolve(changes, base=base)
+            for name in changes:
+                apply(name, cfg[name])
+        except (ConfigError, ValueError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    return node.add_on_set_parameters_callback(on_set)
 
 
 class StopFlag:
@@ -59,7 +155,7 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     down (cancel background work), ``on_exit(node)`` after it, before the node
     is destroyed (wait for workers, flush, print final counters).
     """
-    config_errors = tuple(config_errors) + (ParameterException, ParameterUninitializedException)
+    config_errors = tuple(config_errors) + (ConfigError, ParameterException, ParameterUninitializedException)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
