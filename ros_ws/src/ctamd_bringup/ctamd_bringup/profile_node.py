@@ -6,30 +6,28 @@ Publishes ctamd_interfaces/EngineCommand on ``engine/command`` every
 the profile ends (plus ``hold_after_s``) the node exits with code 0, which
 is how the supervisor knows a run is complete.
 
-Parameters: profile (a YAML path or "RPM:S,RPM~S,..."), period_s, hold_after_s.
+Parameters: :data:`ctamd_bringup.parameters.SPEED_PROFILE` (all read-only; the
+README's table and config/speed_profile.yaml are generated from it).
 """
 from __future__ import annotations
 
 import sys
 
 from ctamd_interfaces.msg import EngineCommand
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ctamd_runtime.run import run_node
+from ctamd_runtime.run import declare_schema, run_node
 
+from .parameters import SPEED_PROFILE
 from .profile import ProfileError, SpeedProfile
 
 
 class ProfilePlayer(Node):
     def __init__(self):
         super().__init__('speed_profile')
-        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter('profile', '3000:0.1', d('YAML file or "RPM:S" holds and "RPM~S" ramps, comma-separated'))
-        self.declare_parameter('period_s', 0.001, d('simulated seconds between commands'))
-        self.declare_parameter('hold_after_s', 0.0, d('simulated seconds to keep the last speed after the profile'))
-        self.profile = SpeedProfile.load(self.get_parameter('profile').value)
-        self.end = self.profile.duration + float(self.get_parameter('hold_after_s').value)
+        cfg = declare_schema(self, SPEED_PROFILE)
+        self.profile = SpeedProfile.load(cfg['profile'])
+        self.end = self.profile.duration + cfg['hold_after_s']
         # Reliable and latched: a driver or sim that starts late still gets the speed.
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -37,7 +35,7 @@ class ProfilePlayer(Node):
         self.t0 = None
         self.finished = False
         self.last_logged = None
-        self.create_timer(float(self.get_parameter('period_s').value), self._tick)
+        self.create_timer(cfg['period_s'], self._tick)
         self.get_logger().info(f'playing {self.profile} ({self.profile.duration:g} s simulated)')
 
     def _tick(self):

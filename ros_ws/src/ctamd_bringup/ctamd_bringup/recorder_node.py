@@ -8,8 +8,8 @@ Timestamps are the node clock (simulated time under use_sim_time), so a rerun
 gives the same bag.  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
 ``ros2 run ctamd_bringup bag_reindex BAG`` recovers.
 
-Parameters: bag_path (folder to create), topics (names, relative ones resolve
-in the node's namespace), flush_interval_s, discovery_period_s, depth.
+Parameters: :data:`ctamd_bringup.parameters.RECORDER` (all read-only; the
+README's table and config/recorder.yaml are generated from it).
 """
 from __future__ import annotations
 
@@ -20,17 +20,17 @@ from pathlib import Path
 import sys
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 import yaml
 from ctamd_model import ParameterError, SuiteParams
-from ctamd_runtime.run import run_node
+from ctamd_runtime.run import declare_schema, run_node
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
-from .suite import RECORDED_TOPICS, RELIABLE_TOPIC_TYPES
+from .parameters import RECORDER
+from .suite import RELIABLE_TOPIC_TYPES
 
 
 def message_class(type_name: str):
@@ -62,27 +62,19 @@ def bag_qos(q) -> Qos:
 class Recorder(Node):
     def __init__(self):
         super().__init__('recorder')
-        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter('bag_path', '', d('bag folder to create; "" = bags/run_<date-time>'))
-        self.declare_parameter('topics', list(RECORDED_TOPICS), d('topics to record'))
-        self.declare_parameter('flush_interval_s', 1.0, d('wall seconds between flushes to disk'))
-        self.declare_parameter('discovery_period_s', 0.05, d('wall seconds between looks for new publishers'))
-        self.declare_parameter('depth', 2000, d('subscription queue depth (keeps bursts lossless)'))
-        self.declare_parameter('model_file', '', d('model YAML of the run, stored in the bag for the analysis'))
-        path = self.get_parameter('bag_path').value or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}'
-        self.bag_path = Path(path)
-        self.depth = int(self.get_parameter('depth').value)
-        self.pending = {self.resolve_topic_name(t): t for t in self.get_parameter('topics').value}
+        cfg = declare_schema(self, RECORDER)
+        self.bag_path = Path(cfg['bag_path'] or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}')
+        self.depth = cfg['depth']
+        self.pending = {self.resolve_topic_name(t): t for t in cfg['topics']}
         n_topics = len(self.pending)
-        self.bag = BagWriter(self.bag_path, suite_typestore(),
-                             flush_interval=float(self.get_parameter('flush_interval_s').value))
-        self._store_model(self.get_parameter('model_file').value)
+        self.bag = BagWriter(self.bag_path, suite_typestore(), flush_interval=cfg['flush_interval_s'])
+        self._store_model(cfg['model_file'])
         self.subs = []
         for topic, name in list(self.pending.items()):
             if name.lstrip('/') in RELIABLE_TOPIC_TYPES:
                 self._subscribe(topic, RELIABLE_TOPIC_TYPES[name.lstrip('/')], [], reliable=True)
         # A wall-clock timer: discovery must go on even before /clock ticks.
-        self.create_timer(float(self.get_parameter('discovery_period_s').value), self._discover,
+        self.create_timer(cfg['discovery_period_s'], self._discover,
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {n_topics} topics to {self.bag_path} '
                                f'({n_topics - len(self.pending)} subscribed, the rest on discovery)')

@@ -193,7 +193,8 @@ class Schema:
     """A node's parameters: an ordered table of :class:`Param` (and included Schemas) plus checks.
 
     ``params`` may hold other Schemas (e.g. :data:`SHARED`): their parameters
-    and their checks are included in place.  ``check(cfg)`` gets the whole
+    and their checks are included in place; a Param included twice (the same
+    definition, e.g. ``SHARED['model_file']`` in a sub-schema) counts once.  ``check(cfg)`` gets the whole
     resolved flat dict and raises ConfigError for a cross-field rule.
     """
 
@@ -211,13 +212,13 @@ class Schema:
                 raise TypeError(f'schema {name}: {p!r} is neither a Param nor a Schema')
         if check is not None:
             checks.append(check)
-        self.params: tuple[Param, ...] = tuple(flat)
-        self.checks: tuple[Callable[[dict], None], ...] = tuple(checks)
         self.by_name: dict[str, Param] = {}
-        for p in self.params:
-            if p.name in self.by_name:
-                raise ValueError(f'schema {name}: {p.name} declared twice')
-            self.by_name[p.name] = p
+        for p in flat:
+            if p.name in self.by_name and self.by_name[p.name] != p:
+                raise ValueError(f'schema {name}: {p.name} declared twice, differently')
+            self.by_name.setdefault(p.name, p)       # the same Param included twice counts once
+        self.params: tuple[Param, ...] = tuple(self.by_name.values())
+        self.checks: tuple[Callable[[dict], None], ...] = tuple(dict.fromkeys(checks))
         for p in self.params:   # a YAML key cannot be both a value and a section
             head = p.name.rsplit('.', 1)[0] if '.' in p.name else None
             while head:
@@ -288,37 +289,50 @@ class Schema:
     # -- generated files --------------------------------------------------------
     def to_yaml(self, node_name: str | None = None, header: str = '') -> str:
         """The ROS params-file section ``node_name: ros__parameters:`` with every default and a
-        comment per key (optional parameters appear commented out)."""
+        comment per key.  A section of only optional parameters (``model``) becomes one comment
+        line: they have no default to write."""
         node_name = node_name or self.name
         lines = [f'# {ln}'.rstrip() for ln in header.splitlines()]
         lines += [f'{node_name}:', '  ros__parameters:']
         rows = []                                   # (indent, text, comment)
         opened: list[str] = []
+        skipped = set()
         for p in self.params:
             parts = p.name.split('.')
+            if p.optional and len(parts) > 1:
+                sect = parts[0]
+                members = [q for q in self.params if q.name.startswith(sect + '.')]
+                if all(q.optional for q in members):
+                    if sect not in skipped:
+                        skipped.add(sect)
+                        rows.append((0, f'# {sect}.*: {len(members)} optional keys, unset by default '
+                                        '(listed in the README table)', ''))
+                    continue
             common = 0
             while common < min(len(opened), len(parts) - 1) and opened[common] == parts[common]:
                 common += 1
             opened = opened[:common]
             for depth in range(common, len(parts) - 1):
-                sect = '.'.join(parts[:depth + 1])
-                all_optional = all(q.optional for q in self.params if q.name.startswith(sect + '.'))
-                rows.append((depth, ('# ' if all_optional else '') + f'{parts[depth]}:', ''))
+                rows.append((depth, f'{parts[depth]}:', ''))
                 opened.append(parts[depth])
-            leaf = f'{parts[-1]}: {_yaml_value(p.default)}' if not p.optional else f'# {parts[-1]}: ...'
+            leaf = f'# {parts[-1]}: (unset)' if p.optional else f'{parts[-1]}: {_yaml_value(p.default)}'
             rows.append((len(parts) - 1, leaf, _comment(p)))
-        width = max(4 + 2 * d + len(t) for d, t, _ in rows) + 2
-        width = min(width, 60)
+        width = min(max(4 + 2 * d + len(t) for d, t, c in rows if c) + 2, 44)
         for d, text, comment in rows:
             s = ' ' * (4 + 2 * d) + text
-            lines.append(f'{s.ljust(width)}# {comment}' if comment else s)
+            lines.append((s.ljust(width) if len(s) < width - 1 else s + '  ') + f'# {comment}' if comment else s)
         return '\n'.join(lines) + '\n'
 
-    def to_markdown(self) -> str:
-        """The README table: name, type, default, unit, range/choices, live or read-only, description."""
+    def to_markdown(self, exclude: 'Schema | None' = None) -> str:
+        """The README table: name, type, default, unit, range/choices, live or read-only, description.
+
+        ``exclude``: leave out the parameters of that schema (e.g. :data:`SHARED`, documented once).
+        """
         out = ['| name | type | default | unit | range / choices | set at run time | description |',
                '|---|---|---|---|---|---|---|']
         for p in self.params:
+            if exclude is not None and exclude.by_name.get(p.name) == p:
+                continue
             default = 'unset' if p.optional else f'`{_yaml_value(p.default)}`'
             cells = [f'`{p.name}`', p.type_name, default, p.unit, p.rule,
                      'live' if p.live else 'read-only', p.description]
@@ -410,8 +424,8 @@ _MODEL_KEYS = (
     ('actuator.stop_margin_e_deg', float, 'seat and open stop this far beyond the humps', 'deg el'),
     ('drive.bus_voltage', float, 'bus voltage', 'V'),
     ('drive.current_limit', float, 'peak current limit', 'A'),
-    ('drive.topology', str, 'drive topology (h_bridge | asymmetric_half_bridge | single_switch)', ''),
-    ('drive.current_sign', int, 'the current sign one-sign topologies carry (+1 | -1)', ''),
+    ('drive.topology', str, 'drive topology', ''),
+    ('drive.current_sign', int, 'the current sign one-sign topologies carry', ''),
     ('drive.clamp_voltage', float, 'single-switch turn-off clamp', 'V'),
     ('limits.ref_rpm', float, 'reference engine speed of the time limit', 'rpm'),
     ('limits.t_5_95_at_ref', float, '5–95 % lift time allowed at ref_rpm (scales with 1/rpm)', 's'),
@@ -419,6 +433,8 @@ _MODEL_KEYS = (
     ('limits.landing_velocity_max', float, 'largest landing velocity', 'm/s'),
     ('limits.min_lift', float, 'smallest full lift', 'm'),
 )
+_MODEL_CHOICES = {'drive.topology': ('h_bridge', 'asymmetric_half_bridge', 'single_switch'),
+                  'drive.current_sign': (1, -1)}
 
 SHARED = Schema('shared', (
     Param('use_sim_time', False, 'follow /clock (the suite runs on simulated time; the engine YAML sets '
@@ -426,7 +442,8 @@ SHARED = Schema('shared', (
     Param('control_rate_hz', 20000.0, 'control (lock-step) rate of the suite', unit='Hz', lo=1.0, hi=1e6),
     Param('model_file', '', "engine model: a ctamd_model YAML or a ROS params file with a /** `model` "
           "section ('' = ctamd_model's config/actuator.yaml)"),
-    *(Param(f'model.{k}', None, f'model override: {text}', unit=unit, type=t) for k, t, text, unit in _MODEL_KEYS),
+    *(Param(f'model.{k}', None, f'model override: {text}', unit=unit, type=t, choices=_MODEL_CHOICES.get(k, ()))
+      for k, t, text, unit in _MODEL_KEYS),
 ))
 """The keys every node reads the same way, normally from the engine YAML's ``/**`` section."""
 

@@ -106,6 +106,8 @@ def test_a_malformed_param_fails_at_import_time(kw, err):
 def test_schema_rejects_duplicates_and_value_section_clashes():
     with pytest.raises(ValueError, match='twice'):
         Schema('s', (Param('a', 1, 'd'), Param('a', 2, 'd')))
+    a = Param('a', 1, 'd')
+    assert [p.name for p in Schema('s', (a, Schema('t', (a, Param('b', 1, 'd')))))] == ['a', 'b']
     with pytest.raises(ValueError, match='a parameter and a section'):
         Schema('s', (Param('a', 1, 'd'), Param('a.b', 2, 'd')))
     with pytest.raises(TypeError):
@@ -131,7 +133,7 @@ def test_yaml_reads_back_as_the_defaults_with_the_same_types():
     # a comment per key with the unit, the rule and live; optional keys commented out
     assert "mode: 'a'" in text and "(one of 'a', 'b')" in text
     assert 'kp: 1.0' in text and 'position gain [1/s] (≥ 0.0) (live)' in text
-    assert '# opt: ...' in text
+    assert '# opt: (unset)' in text
 
 
 def test_yaml_floats_keep_a_decimal_point():
@@ -173,6 +175,7 @@ def test_shared_model_keys_are_ctamd_model_fields():
                               ('limits', params.ValveLimits))
             for f in dataclasses.fields(cls) if f.init and not f.name.endswith('_shape')}
     assert {p.name for p in SHARED if p.name.startswith('model.')} == want
+    assert SHARED['model.drive.topology'].choices == params.TOPOLOGIES
 
 
 def test_params_file_section_and_nest():

@@ -61,9 +61,16 @@ def default_model_file() -> str:
     return str(p) if p.is_file() else ''
 
 
-def load_suite(model_file: str = '') -> SuiteParams:
+def load_suite(model_file: str = '', overrides: dict | None = None) -> SuiteParams:
+    """The model file ('' = ctamd_model's), with ``overrides`` ({'drive': {'bus_voltage': 36.0}}) on top."""
     path = model_file or default_model_file()
-    return SuiteParams.from_yaml(path) if path else SuiteParams()
+    suite = SuiteParams.from_yaml(path) if path else SuiteParams()
+    for section, values in (overrides or {}).items():
+        try:
+            suite = dataclasses.replace(suite, **{section: dataclasses.replace(getattr(suite, section), **values)})
+        except (AttributeError, TypeError) as e:
+            raise ParameterError(f'model override {section}: {e}') from None
+    return suite
 
 
 @dataclass(slots=True)

@@ -56,7 +56,6 @@ from builtin_interfaces.msg import Time
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState
 from ctamd_interfaces.srv import SetFault
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,10 +64,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ctamd_model import ParameterError, electrical_torque
-from ctamd_runtime.run import run_node
+from ctamd_runtime.run import declare_schema, run_node, watch_schema
+from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
-from .engine_sim import EngineSim
+from .engine_sim import EngineSim, load_suite
+from .parameters import LIVE_ATTRIBUTES, SCHEMA
 from .faults import FAULT_NAMES, FAULT_NONE
 
 # Lock-step needs only one message in flight, but a recorder may lag: a
@@ -78,48 +79,6 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliabili
                           durability=DurabilityPolicy.VOLATILE)
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
-
-# Node-level parameters: (name, default, description, lo, hi)
-NODE_PARAMS = (
-    ('mode', 'lock_step', 'lock_step (wait for each command) | free_run (wall timer, hold last command)',
-     None, None),
-    ('watchdog_timeout', 1.0, 'wall s without a command before the sim holds 0 V and flags watchdog_tripped',
-     1e-3, 3600.0),
-    ('watchdog_step_period', 0.1, 'wall s per step while the watchdog holds (lock_step)', 1e-3, 60.0),
-    ('republish_period', 0.25, 'wall s between re-publications of the state a command is awaited for',
-     1e-3, 60.0),
-    ('free_run_real_time_factor', 0.05, 'free_run: simulated s per wall s', 1e-6, 100.0),
-    ('free_run_tick', 0.01, 'free_run: wall timer period, s', 1e-4, 10.0),
-    ('joint_states_every', 10, 'publish joint_states every N steps (0 = never)', 0, 10 ** 9),
-    ('engine_state_every', 1, 'publish engine/state every N steps (0 = never)', 0, 10 ** 9),
-    ('diagnostics_period', 1.0, 'wall s between /diagnostics messages', 1e-2, 3600.0),
-    ('wait_for_subscribers', 1, 'lock_step: publish the first state only once actuator/state has this many '
-     'subscribers (the driver, plus a recorder that must not miss a step)', 0, 64),
-    ('parameter_services', True, 'offer the ROS parameter services (ros2 param); false takes 6 services out '
-     "of the executor's wait set, for speed (read at start-up from the command line / params file)",
-     None, None),
-)
-
-
-def _descriptor(name, default, description, lo, hi, choices=()):
-    d = ParameterDescriptor(name=name, description=description + (f' (one of {list(choices)})' if choices else ''))
-    if isinstance(default, bool):
-        d.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, int):
-        d.type = ParameterType.PARAMETER_INTEGER
-        if lo is not None:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif isinstance(default, float):
-        d.type = ParameterType.PARAMETER_DOUBLE
-        if lo is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    elif isinstance(default, str):
-        d.type = ParameterType.PARAMETER_STRING
-    elif isinstance(default, list):
-        d.type = (ParameterType.PARAMETER_INTEGER_ARRAY if isinstance(default[0], int)
-                  else ParameterType.PARAMETER_STRING_ARRAY)
-    return d
-
 
 def _stamp(t_ns: int) -> Time:
     s, ns = divmod(t_ns, 1_000_000_000)
@@ -134,16 +93,10 @@ class SimNode(Node):
         if self.get_parameter('use_sim_time').value:
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
             self.get_logger().info('use_sim_time ignored: the sim publishes /clock itself')
-        self._declare()
+        p = declare_schema(self, SCHEMA)
         gp = self.get_parameter
-        self.mode = gp('mode').value
-        if self.mode not in ('lock_step', 'free_run'):
-            raise ParameterError(f"parameter mode must be 'lock_step' or 'free_run', got {self.mode!r}")
-        cfg = {}
-        for k in simcfg.SCHEMA:
-            v = gp(k.name).value
-            cfg[k.name] = list(v) if isinstance(k.default, list) else v
-        self.sim = EngineSim(cfg)
+        self.mode = p['mode']
+        self.sim = EngineSim({k: p[k] for k in simcfg.BY_NAME}, load_suite(p['model_file'], model_overrides(p)))
         sim = self.sim
         self.n = sim.n_valves
         self.names = list(sim.valve_names)
@@ -155,6 +108,7 @@ class SimNode(Node):
         self.republish_period = gp('republish_period').value
         self.js_every = gp('joint_states_every').value
         self.es_every = gp('engine_state_every').value
+        watch_schema(self, SCHEMA, lambda name, value: setattr(self, LIVE_ATTRIBUTES[name], value))
 
         # counters (also in /diagnostics)
         self.c = dict(states_published=0, commands_accepted=0, duplicate_commands=0, rejected_stale_step=0, rejected_bad_shape=0, rejected_bad_names=0,
@@ -204,14 +158,6 @@ class SimNode(Node):
             f'{self.mode}: {self.n} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
             f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
             f'waiting for actuator/command step 0')
-
-    # -- parameters --------------------------------------------------------
-    def _declare(self):
-        for name, default, desc, lo, hi in NODE_PARAMS:
-            self.declare_parameter(name, default, _descriptor(name, default, desc, lo, hi))
-        for k in simcfg.SCHEMA:
-            self.declare_parameter(k.name, k.default, _descriptor(k.name, k.default, k.description, k.lo, k.hi,
-                                                                  k.choices))
 
     # -- publishing --------------------------------------------------------
     def _publish(self, m):

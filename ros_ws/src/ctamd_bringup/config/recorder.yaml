@@ -1,0 +1,17 @@
+# recorder parameters: every key with its default and what it means.
+# GENERATED from ctamd_bringup.parameters:RECORDER by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
+#   ros2 run ctamd_bringup recorder --ros-args --params-file config/recorder.yaml
+# use_sim_time, control_rate_hz, model_file and model.* are the suite-wide keys: the engine YAML
+# (ctamd_bringup/config/engine.yaml) sets them once for every node in its /** section.
+# Read-only keys are read once at start-up; (live) keys can be changed with ros2 param set.
+recorder:
+  ros__parameters:
+    use_sim_time: false                     # follow /clock (the suite runs on simulated time; the engine YAML sets it in /**)
+    control_rate_hz: 20000.0                # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)
+    model_file: ''                          # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
+    # model.*: 20 optional keys, unset by default (listed in the README table)
+    bag_path: ''                            # bag folder to create ('' = bags/run_<date-time>)
+    topics: ['actuator/state', 'actuator/command', 'engine/state', 'engine/command', 'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics']  # topics to record (relative names resolve in the node namespace)
+    flush_interval_s: 1.0                   # wall time between flushes to disk [s] (0.001 … 3600.0)
+    discovery_period_s: 0.05                # wall time between looks for new publishers [s] (0.001 … 60.0)
+    depth: 2000                             # subscription queue depth (keeps bursts lossless) (1 … 1000000)
