@@ -11,7 +11,7 @@ recorder:
     model_file: ''                          # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
     # model.*: 20 optional keys, unset by default (listed in the README table)
     bag_path: ''                            # bag folder to create ('' = bags/run_<date-time>)
-    topics: ['actuator/state', 'actuator/command', 'engine/state', 'engine/command', 'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics']  # topics to record (relative names resolve in the node namespace)
+    topics: ['actuator/state', 'actuator/command', 'engine/state', 'engine/command', 'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics']  # topics to record (relative names resolve in the node namespace; /clock is left out: every message is stamped)
     flush_interval_s: 1.0                   # wall time between flushes to disk [s] (0.001 … 3600.0)
     discovery_period_s: 0.05                # wall time between looks for new publishers [s] (0.001 … 60.0)
     depth: 2000                             # subscription queue depth (keeps bursts lossless) (1 … 1000000)
