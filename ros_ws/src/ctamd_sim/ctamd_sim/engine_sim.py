@@ -33,6 +33,8 @@ import yaml
 
 from ctamd_model import ParameterError, SuiteParams, lift
 
+from ctamd_runtime.schema import SHARED, ConfigError, model_overrides, params_file_section
+
 from . import config as _config
 from .crank import Crank
 from .drive import Drive
@@ -198,13 +200,19 @@ class EngineSim:
     @classmethod
     def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str | None = None) -> 'EngineSim':
         """A YAML mapping of config keys, or a ROS params file: its ``/**`` section overlaid with
-        the node's (``node_name``; default: ``sim_node`` and ``sim``, the bringup's name)."""
+        the node's (``node_name``; default: ``sim_node`` and ``sim``, the bringup's name).  Its
+        ``model.*`` overrides apply on top of ``model_file``, as in the node."""
         doc = yaml.safe_load(Path(path).read_text()) or {}
         if any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
-            merged = {}
-            names = [node_name] if node_name else ['sim_node', 'sim']
-            for sect in ['/**'] + [p + nm for nm in names for p in ('', '/')]:
-                merged.update(_config.flatten((doc.get(sect) or {}).get('ros__parameters') or {}))
+            merged = params_file_section(doc, *([node_name] if node_name else ['sim_node', 'sim']))
+            # as in ROS: only the declared overrides (a torque shape comes with the model file)
+            model = {k: v for k, v in merged.items() if k.startswith('model.') and k in SHARED}
+            if suite is None and model:
+                try:
+                    overrides = model_overrides(SHARED.resolve(model))
+                except ConfigError as e:
+                    raise ParameterError(str(e)) from None
+                suite = load_suite(merged.get('model_file', ''), overrides)
             doc = {k: v for k, v in merged.items() if k in _config.BY_NAME}
         return cls(doc, suite)
 
