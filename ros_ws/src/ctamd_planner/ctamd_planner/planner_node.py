@@ -1,4 +1,4 @@
-"""The planner node: thin rclpy wiring around ctamd_planner.service.
+"""The planner node: rclpy wiring around the PlannerFrontEnd (frontend.py).
 
     ros2 run ctamd_planner planner_node --ros-args --params-file planner.yaml
 
@@ -8,20 +8,15 @@ TRANSIENT_LOCAL, one publisher per (valve kind, direction) so the latest plans
 of every pair reach late joiners).  See the package README for parameters.
 
 Threading: a MultiThreadedExecutor runs the service callback in a reentrant
-group.  A request answerable from the cache is answered in the callback; a new
-solve goes to a small thread pool (SolveScheduler; identical requests share one
-Future) and the callback waits on that Future — other executor threads keep
-serving meanwhile.  Parameters are read once at start-up (read-only).
+group; the front end answers cached requests in the callback and waits on a
+solve in the SolveScheduler's pool otherwise, while other executor threads keep
+serving.  Parameters are read once at start-up (read-only).
 """
 from __future__ import annotations
 
 import array
 import math
 import sys
-import threading
-import time
-import traceback
-from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
 import numpy as np
@@ -36,14 +31,13 @@ from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import ParameterError, SuiteParams
 from ctamd_runtime.run import run_node
 
+from . import converters
 from .cache import PlanCache, default_cache_dir, planner_version
-from .errors import PlannerError, SolverFailed, result_code
+from .frontend import FrontEndConfig, PlannerFrontEnd
 from .phase_plane import DIRECTIONS, VALVE_KINDS
 from .scheduler import SolveScheduler
-from .service import PlannerService, PlanRequest, Served, ServiceConfig
+from .service import PlannerService, ServiceConfig
 from .solvers import METHODS
-
-SUCCESS, INTERNAL_ERROR = result_code(None), result_code(Exception())
 
 _D, _I, _S, _B, _DA = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
                        ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL,
@@ -105,15 +99,49 @@ def _floats(name, v):
     return out
 
 
-def _as_array(a) -> array.array:
-    out = array.array('d')
-    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-    return out
-
-
 class PlannerNode(Node):
     def __init__(self):
         super().__init__('planner')
+        p = self._read_parameters()
+        log = self.get_logger()
+        suite, src = _load_model(p['model_file'])
+        rate = p['sample_rate_hz'] or p['control_rate_hz']
+        cfg = ServiceConfig(method=p['method'], sample_rate_hz=rate, hump_velocity=p['hump_velocity'],
+                            max_evaluations=int(p['max_evaluations']), min_speed_rpm=p['min_speed_rpm'],
+                            max_speed_rpm=p['max_speed_rpm'], confirm_with_reference=bool(p['confirm_with_reference']),
+                            fallback_to_reference=bool(p['fallback_to_reference']),
+                            reference_time_limit=p['reference_time_limit'], solve_time_limit=p['solve_time_limit'])
+        for rpm in p['speed_grid_rpm']:
+            if not cfg.min_speed_rpm <= rpm <= cfg.max_speed_rpm:
+                raise ValueError(f'speed_grid_rpm holds {rpm:g}, outside [{cfg.min_speed_rpm:g}, '
+                                 f'{cfg.max_speed_rpm:g}] rpm')
+        cache_dir = Path(p['cache_dir']).expanduser() if p['cache_dir'] else default_cache_dir()
+        cache = PlanCache(cache_dir)
+        svc = PlannerService(suite, cache, cfg, log=log.info)
+        fe = FrontEndConfig(executor_threads=int(p['executor_threads']), request_timeout=p['request_timeout'],
+                            grid=tuple(p['speed_grid_rpm']), presolve=bool(p['presolve']))
+        self.core = PlannerFrontEnd(svc, SolveScheduler(svc, workers=int(p['solver_threads'])), fe, log,
+                                    publish=self._publish, to_request=converters.plan_request)
+        self.executor_threads = fe.executor_threads
+
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p['publish_depth']),
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        # one publisher (and so one history) per (kind, direction): a burst of one pair never
+        # pushes the latest plan of another out of what late joiners receive
+        self.pubs = {(k, d): self.create_publisher(ValveTrajectory, 'planned_trajectory', qos)
+                     for k in VALVE_KINDS for d in DIRECTIONS}
+        # services default to KEEP_LAST 10: a burst of requests would lose all but ~10
+        srv_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p['service_queue_depth']),
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, qos_profile=srv_qos,
+                                       callback_group=ReentrantCallbackGroup())
+        if cache.errors:
+            log.warning(f'{len(cache.errors)} unreadable cache entries ignored')
+        log.info(f'planner ready: model {src} (digest {suite.digest()}), planner {planner_version()}, '
+                 f'method {cfg.method}, {rate:g} Hz, NM budget {cfg.max_evaluations}, cache {cache_dir}, '
+                 f'grid {[f"{r:g}" for r in self.core.grid]} rpm, presolve {fe.presolve}')
+
+    def _read_parameters(self) -> dict:
         for name, default, ptype, desc, rng in PARAMETERS:
             self.declare_parameter(name, default, _descriptor(name, ptype, desc, rng))
         p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
@@ -126,222 +154,31 @@ class PlannerNode(Node):
         p['speed_grid_rpm'] = _floats('speed_grid_rpm', p['speed_grid_rpm'])
         if p['method'] not in METHODS:
             raise ValueError(f"parameter method must be one of {METHODS}, got {p['method']!r}")
-        rate = p['sample_rate_hz'] or p['control_rate_hz']
+        return p
 
-        self.suite, src = self._load_model(p['model_file'])
-        cfg = ServiceConfig(method=p['method'], sample_rate_hz=rate, hump_velocity=p['hump_velocity'],
-                            max_evaluations=int(p['max_evaluations']), min_speed_rpm=p['min_speed_rpm'],
-                            max_speed_rpm=p['max_speed_rpm'], confirm_with_reference=bool(p['confirm_with_reference']),
-                            fallback_to_reference=bool(p['fallback_to_reference']),
-                            reference_time_limit=p['reference_time_limit'], solve_time_limit=p['solve_time_limit'])
-        for rpm in p['speed_grid_rpm']:
-            if not cfg.min_speed_rpm <= rpm <= cfg.max_speed_rpm:
-                raise ValueError(f'speed_grid_rpm holds {rpm:g}, outside [{cfg.min_speed_rpm:g}, '
-                                 f'{cfg.max_speed_rpm:g}] rpm')
-        cache_dir = Path(p['cache_dir']).expanduser() if p['cache_dir'] else default_cache_dir()
-        self.cache = PlanCache(cache_dir)
-        self.svc = PlannerService(self.suite, self.cache, cfg, log=self.get_logger().info)
-        self.sched = SolveScheduler(self.svc, workers=int(p['solver_threads']))
-        self.executor_threads = int(p['executor_threads'])
-        self.request_timeout = p['request_timeout']
-        self.grid = sorted(set(p['speed_grid_rpm']))
-        self.do_presolve = bool(p['presolve'])
+    def _now(self):
+        return self.get_clock().now().to_msg()
 
-        self._waiting = 0
-        self._waiting_lock = threading.Lock()
-        self._active = 0                     # service callbacks running (shutdown waits for them)
-        self._active_lock = threading.Lock()
-        self._last_published: dict[tuple, tuple] = {}
-        self._publish_lock = threading.Lock()
-        self.stats = {'requests': 0, 'errors': 0, 'from_cache': 0, 'solved': 0, 'shared': 0}
-
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p['publish_depth']),
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        # one publisher (and so one history) per (kind, direction): a burst of one pair never
-        # pushes the latest plan of another out of what late joiners receive
-        self.pubs = {(k, d): self.create_publisher(ValveTrajectory, 'planned_trajectory', qos)
-                     for k in VALVE_KINDS for d in DIRECTIONS}
-        self.cbg = ReentrantCallbackGroup()
-        # services default to KEEP_LAST 10: a burst of requests would lose all but ~10
-        srv_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p['service_queue_depth']),
-                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, qos_profile=srv_qos,
-                                       callback_group=self.cbg)
-        self._presolve_thread = None
-        if self.cache.errors:
-            self.get_logger().warning(f'{len(self.cache.errors)} unreadable cache entries ignored')
-        self.get_logger().info(
-            f'planner ready: model {src} (digest {self.suite.digest()}), planner {planner_version()}, '
-            f'method {cfg.method}, {rate:g} Hz, NM budget {cfg.max_evaluations}, cache {cache_dir}, '
-            f'grid {[f"{r:g}" for r in self.grid]} rpm, presolve {self.do_presolve}')
-
-    # -- set-up ------------------------------------------------------------------------
-    def _load_model(self, model_file: str):
-        if model_file:
-            return SuiteParams.from_yaml(Path(model_file).expanduser()), model_file
-        try:
-            from ament_index_python.packages import get_package_share_directory
-            path = Path(get_package_share_directory('ctamd_model')) / 'config' / 'actuator.yaml'
-            if path.is_file():
-                return SuiteParams.from_yaml(path), str(path)
-        except Exception:  # noqa: BLE001 - no ament index: fall back to the built-in defaults
-            pass
-        return SuiteParams(), 'ctamd_model defaults'
-
-    def start(self):
-        if self.do_presolve and self.grid:
-            self._presolve_thread = threading.Thread(target=self._presolve, name='planner-presolve', daemon=True)
-            self._presolve_thread.start()
-
-    def _presolve(self):
-        log = self.get_logger()
-        t0 = time.monotonic()
-        try:
-            jobs = self.svc.grid_jobs(self.grid)
-        except PlannerError as e:
-            log.error(f'presolve: {e}')
-            return
-        n, ok = len(jobs), 0
-        log.info(f'presolve: {n} plans ({len(self.grid)} speeds x {len(DIRECTIONS)} directions, method '
-                 f'{self.svc.cfg.method})')
-        for i, job in enumerate(jobs, 1):
-            if self.sched.cancel.is_set():
-                return
-            t1 = time.monotonic()
-            try:
-                s = self.svc.lookup(job)
-                cached = s is not None
-                if s is None:
-                    fut, _ = self.sched.submit(job)
-                    s = fut.result()
-                m = s.plan.metrics()
-                ok += 1
-                log.info(f'presolve {i}/{n}: {job.direction} @ {job.rpm:g} rpm: {m["ohmic_loss"]:.4g} J, '
-                         f'5-95 % {m["t_5_95"] * 1e3:.3f} ms ({s.method}, '
-                         f'{"cached" if cached else f"{time.monotonic() - t1:.1f} s"})')
-            except PlannerError as e:
-                if self.sched.cancel.is_set():
-                    return
-                log.warning(f'presolve {i}/{n}: {job.direction} @ {job.rpm:g} rpm: code {e.code}: {e}')
-            except Exception as e:  # noqa: BLE001 - the presolve never takes the node down
-                log.error(f'presolve {i}/{n}: {type(e).__name__}: {e}')
-        log.info(f'presolve done: {ok}/{n} plans in {time.monotonic() - t0:.1f} s')
-
-    # -- the service -----------------------------------------------------------------
     def _on_request(self, req, resp):
-        with self._active_lock:
-            self._active += 1
-        try:
-            return self._answer(req, resp)
-        finally:
-            with self._active_lock:
-                self._active -= 1
+        answer = self.core.answer(req, fill=lambda served: converters.fill_trajectory(resp.trajectory, served,
+                                                                                     self._now()))
+        return converters.fill_response(resp, answer)
 
-    def _answer(self, req, resp):
-        t0 = time.monotonic()
-        self.stats['requests'] += 1
-        try:
-            served = self._handle(req)
-            self._fill(resp, served)
-            resp.code, resp.message, resp.from_cache = SUCCESS, served.message, served.from_cache
-            self.stats['from_cache' if served.from_cache else 'solved'] += 1
-            try:
-                self._publish(served)
-            except Exception as e:  # noqa: BLE001 - a publish failure must not lose the answer
-                self.get_logger().error(f'publish failed: {type(e).__name__}: {e}')
-            self.get_logger().info(f'{served.message} [{1e3 * (time.monotonic() - t0):.1f} ms]')
-        except PlannerError as e:
-            self.stats['errors'] += 1
-            resp.code, resp.message = int(e.code), str(e)
-            self.get_logger().warning(f'request {_describe(req)} -> code {e.code}: {e}',
-                                      throttle_duration_sec=1.0)
-        except Exception as e:  # noqa: BLE001 - never let a callback take the node down
-            self.stats['errors'] += 1
-            resp.code, resp.message = INTERNAL_ERROR, f'internal error: {type(e).__name__}: {e}'
-            self.get_logger().error(f'request {_describe(req)}: {traceback.format_exc()}')
-        if resp.code != SUCCESS:
-            resp.from_cache = False
-            resp.trajectory = ValveTrajectory()
-        return resp
-
-    def _handle(self, req) -> Served:
-        job = self.svc.resolve(PlanRequest.from_fields(req))
-        solved = self.svc.lookup(job)
-        if solved is None:
-            with self._waiting_lock:
-                if self._waiting >= self.executor_threads - 2:
-                    # keep threads free for cached answers; the solve (if started) goes on
-                    raise SolverFailed(f'planner busy: {self._waiting} requests already wait on solves; '
-                                       'ask again later')
-                self._waiting += 1
-            try:
-                fut, shared = self.sched.submit(job)
-                if shared:
-                    self.stats['shared'] += 1
-                try:
-                    solved = fut.result(timeout=self.request_timeout)
-                except FutureTimeout:
-                    raise SolverFailed(f'still solving after {self.request_timeout:g} s (the solve goes on; '
-                                       'ask again later)') from None
-            finally:
-                with self._waiting_lock:
-                    self._waiting -= 1
-        return self.svc.serve(job, solved)
-
-    def _fill(self, resp, served: Served):
-        tr = resp.trajectory
-        self._fill_trajectory(tr, served)
-
-    def _fill_trajectory(self, tr: ValveTrajectory, served: Served):
-        job, s, m = served.job, served.samples, served.metrics
-        tr.header.stamp = self.get_clock().now().to_msg()
-        tr.valve_kind, tr.direction, tr.method = job.valve_kind, job.direction, served.solved.method
-        tr.topology = job.problem.suite.drive.topology
-        tr.engine_speed_rpm = float(job.rpm)
-        tr.params_digest = job.problem.suite.digest()
-        tr.sample_period = float(s['sample_period'])
-        for k in ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage'):
-            setattr(tr, k, _as_array(s[k]))
-        mt = tr.metrics
-        for k in ('ohmic_loss', 'supply_energy', 't_5_95', 'duration', 'landing_velocity', 'peak_current',
-                  'peak_voltage', 'solve_wall_time', 'reference_gap', 't_5_95_limit', 'duration_limit'):
-            setattr(mt, k, float(m[k]))
-        mt.current_sign = int(m['current_sign'])
-        mt.switches_needed = int(m['switches_needed'])
-        mt.evaluations = max(0, min(int(m['evaluations']), 2 ** 32 - 1))
-
-    def _publish(self, served: Served):
-        job = served.job
-        pair = (job.valve_kind, job.direction)
-        ident = (job.key, job.rate, served.solved.method, job.valve_kind)
-        with self._publish_lock:
-            if self._last_published.get(pair) == ident:
-                return                       # the same plan again: already the latest of this pair
-            self._last_published[pair] = ident
-        msg = ValveTrajectory()
-        self._fill_trajectory(msg, served)
-        self.pubs[pair].publish(msg)
-
-    def close(self):
-        """Stop solves without waiting for them (they stop at their next evaluation)."""
-        self.sched.shutdown()
-
-    def wait_idle(self, timeout: float) -> bool:
-        """Wait until no service callback runs (waiting ones return once their solve is cancelled)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self._active_lock:
-                if self._active == 0:
-                    return True
-            time.sleep(0.01)
-        return False
+    def _publish(self, pair, served):
+        self.pubs[pair].publish(converters.trajectory_msg(served, self._now()))
 
 
-def _describe(req) -> str:
+def _load_model(model_file: str):
+    if model_file:
+        return SuiteParams.from_yaml(Path(model_file).expanduser()), model_file
     try:
-        return f'{req.method or "default"} {req.valve_kind!r}/{req.direction!r} @ {req.engine_speed_rpm:g} rpm'
-    except Exception:  # noqa: BLE001
-        return '?'
+        from ament_index_python.packages import get_package_share_directory
+        path = Path(get_package_share_directory('ctamd_model')) / 'config' / 'actuator.yaml'
+        if path.is_file():
+            return SuiteParams.from_yaml(path), str(path)
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the built-in defaults
+        pass
+    return SuiteParams(), 'ctamd_model defaults'
 
 
 GIL_SWITCH_INTERVAL_S = 5e-4
@@ -353,20 +190,20 @@ def _make_node() -> PlannerNode:
     # waited up to 0.5 s behind a 0.6 s solve.  At 0.5 ms it answers in 13-52 ms.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     node = PlannerNode()
-    node.start()
+    node.core.start()
     return node
 
 
 def _on_exit(node: PlannerNode):
     # rclpy 7.1.6's Executor.shutdown does not wait for running callbacks: destroying the
     # node under a callback still sending its response can crash, so wait for them here
-    node.wait_idle(3.0)
+    node.core.wait_idle(3.0)
 
 
 def main(args=None):
     return run_node(_make_node, name='planner', args=args, config_errors=(ValueError, ParameterError),
                     make_executor=lambda node: MultiThreadedExecutor(num_threads=node.executor_threads),
-                    on_stop=PlannerNode.close, on_exit=_on_exit)
+                    on_stop=lambda node: node.core.close(), on_exit=_on_exit)
 
 if __name__ == '__main__':
     sys.exit(main())
