@@ -239,6 +239,35 @@ def test_latched_topic_reaches_a_late_subscriber(planner):
     assert {pair: m.engine_speed_rpm for pair, m in newest.items()} == {pair: 6000.0 for pair in want}
 
 
+def test_parameters_are_described_with_type_range_and_read_only(planner):
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters
+
+    from ctamd_planner.parameters import SCHEMA
+    c = planner.client
+    cli = c.node.create_client(DescribeParameters, '/planner/describe_parameters')
+    try:
+        assert c.spin_until(cli.service_is_ready, 30.0)
+        names = [p.name for p in SCHEMA if not p.optional]        # model.* overrides are unset here
+        f = cli.call_async(DescribeParameters.Request(names=names))
+        assert c.spin_until(f.done, 30.0)
+        got = {d.name: d for d in f.result().descriptors}
+    finally:
+        c.node.destroy_client(cli)
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+    for name in names:
+        p, d = SCHEMA[name], got[name]
+        assert d.read_only and d.description.startswith(p.description[:20]), name
+        if not p.is_list:
+            assert d.type == types[p.scalar_type], name
+        if p.scalar_type is float and not p.is_list and p.lo is not None:
+            assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (p.lo, p.hi), name
+        if p.scalar_type is int and p.lo is not None:
+            assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (p.lo, p.hi), name
+    assert 'nelder_mead' in got['method'].additional_constraints
+
+
 def test_presolve_logged_progress(planner):
     log = planner.proc.log()
     assert f'presolve: {2 * len(GRID)} plans' in log
@@ -262,7 +291,7 @@ def test_sigint_while_solving_exits_cleanly(planner):
 def test_model_from_a_ros_params_file_and_bad_parameters(have_ros, tmp_path):
     from ctamd_model import SuiteParams
     params = tmp_path / 'engine.yaml'
-    write_params(params, {'presolve': False, 'cache_dir': str(tmp_path / 'cache'), 'sample_rate_hz': 0},
+    write_params(params, {'presolve': False, 'cache_dir': str(tmp_path / 'cache'), 'sample_rate_hz': 0.0},
                  shared={'use_sim_time': True, 'control_rate_hz': 25000.0, 'model_file': str(params),
                          'model': {'limits': {'landing_velocity_max': 0.25}, 'drive': {'bus_voltage': 36.0}}})
     digest = SuiteParams.from_yaml(params).digest()
@@ -280,12 +309,15 @@ def test_model_from_a_ros_params_file_and_bad_parameters(have_ros, tmp_path):
         c.close()
         rc = proc.stop()
         assert rc == 0, f'planner exit code {rc} on SIGINT; its log:\n{proc.log()[-3000:]}'
-    # a bad parameter: a clear message and exit code 2, no hang
-    bad = NodeProcess([str(have_ros)], ros_env(domain), tmp_path / 'bad.log',
-                      ros_args=['-p', 'method:=simplex', '-p', 'presolve:=false'])
-    bad.start()
-    try:
-        bad.proc.wait(30.0)
-    finally:
-        rc = bad.stop()
-    assert rc == 2 and 'method must be one of' in bad.log(), (rc, bad.log()[-3000:])
+    # bad parameters (a value, a cross-field rule): a clear one-line message and exit code 2, no hang
+    for i, (args, text) in enumerate(((['method:=simplex'], "planner config method: must be one of"),
+                                      (['min_speed_rpm:=500.0', 'speed_grid_rpm:=[300.0]'],
+                                       'speed_grid_rpm holds 300, outside [500, 20000] rpm'))):
+        bad = NodeProcess([str(have_ros)], ros_env(domain), tmp_path / f'bad{i}.log',
+                          ros_args=[a for arg in args + ['presolve:=false'] for a in ('-p', arg)])
+        bad.start()
+        try:
+            bad.proc.wait(30.0)
+        finally:
+            rc = bad.stop()
+        assert rc == 2 and text in bad.log() and 'Traceback' not in bad.log(), (rc, bad.log()[-3000:])

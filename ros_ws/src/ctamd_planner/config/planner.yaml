@@ -1,24 +1,30 @@
-# ctamd_planner planner_node parameters (see the package README for each one).
-#   ros2 run ctamd_planner planner_node --ros-args --params-file $(ros2 pkg prefix ctamd_planner)/share/ctamd_planner/config/planner.yaml
-# The suite's engine YAML (ctamd_bringup/config/engine.yaml) may also set model_file and
-# control_rate_hz for every node in its /** section.
+# planner parameters: every key with its default and what it means.
+# GENERATED from ctamd_planner.parameters:SCHEMA by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
+#   ros2 run ctamd_planner planner_node --ros-args --params-file config/planner.yaml
+# use_sim_time, control_rate_hz, model_file and model.* are the suite-wide keys: the engine YAML
+# (ctamd_bringup/config/engine.yaml) sets them once for every node in its /** section.
+# Read-only keys are read once at start-up; (live) keys can be changed with ros2 param set.
 planner:
   ros__parameters:
-    model_file: ''              # '' = ctamd_model's config/actuator.yaml (a ROS params file with a /** model section works too)
-    speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]
-    cache_dir: ''               # '' = ~/.cache/ctamd_planner
-    method: nelder_mead         # nelder_mead | reference | baseline
-    sample_rate_hz: 20000.0     # 0 = control_rate_hz
-    hump_velocity: 0.12         # m/s over the far hump
-    max_evaluations: 15000      # Nelder–Mead budget per solve
-    presolve: true              # solve the grid in the background at start-up
-    min_speed_rpm: 100.0
-    max_speed_rpm: 20000.0
-    confirm_with_reference: true
-    fallback_to_reference: true
-    reference_time_limit: 60.0  # s
-    solve_time_limit: 600.0     # s
-    request_timeout: 300.0      # s
-    solver_threads: 2
-    executor_threads: 6
-    publish_depth: 8
+    use_sim_time: false                     # follow /clock (the suite runs on simulated time; the engine YAML sets it in /**)
+    control_rate_hz: 20000.0                # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)
+    model_file: ''                          # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
+    # model.*: 20 optional keys, unset by default (listed in the README table)
+    speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]  # engine speeds solved ahead (both directions) and kept in the cache [rpm] (1.0 … 100000.0)
+    cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
+    method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'baseline')
+    sample_rate_hz: 20000.0                 # default trajectory sample rate (0 = control_rate_hz) [Hz] (0.0 … 1000000.0)
+    hump_velocity: 0.12                     # planned valve speed over the far cogging hump [m/s] (0.01 … 0.29)
+    max_evaluations: 15000                  # Nelder–Mead objective evaluation budget per solve (10 … 1000000)
+    presolve: true                          # solve the speed grid in the background at start-up
+    min_speed_rpm: 100.0                    # lowest engine speed accepted (below: INVALID_REQUEST) [rpm] (1.0 … 100000.0)
+    max_speed_rpm: 20000.0                  # highest engine speed accepted (above: INVALID_REQUEST) [rpm] (1.0 … 100000.0)
+    confirm_with_reference: true            # confirm a Nelder–Mead failure with the reference optimum before answering INFEASIBLE
+    fallback_to_reference: true             # serve the reference plan when Nelder–Mead fails but the reference succeeds
+    reference_time_limit: 60.0              # wall time limit of one reference solve [s] (0.1 … 3600.0)
+    solve_time_limit: 600.0                 # wall time limit of one Nelder–Mead solve [s] (0.1 … 36000.0)
+    request_timeout: 300.0                  # longest a request waits for its solve (then SOLVER_FAILED; the solve goes on) [s] (0.1 … 36000.0)
+    solver_threads: 2                       # solve worker threads (1 … 4)
+    executor_threads: 6                     # MultiThreadedExecutor threads (requests waiting on a solve hold one each; 2 stay for cached answers) (3 … 64)
+    publish_depth: 8                        # planned_trajectory history kept per (valve kind, direction) for late joiners (8 … 1000)
+    service_queue_depth: 256                # plan_trajectory request queue (a burst beyond it would be dropped by DDS; the ROS default is 10) (10 … 100000)

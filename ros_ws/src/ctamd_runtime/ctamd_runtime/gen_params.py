@@ -49,6 +49,8 @@ NODES: tuple[NodeParams, ...] = (
     NodeParams('speed_profile', 'ctamd_bringup.parameters:SPEED_PROFILE', 'ctamd_bringup',
                'config/speed_profile.yaml',
                'ros2 run ctamd_bringup speed_profile --ros-args --params-file config/speed_profile.yaml'),
+    NodeParams('planner', 'ctamd_planner.parameters:SCHEMA', 'ctamd_planner', 'config/planner.yaml',
+               'ros2 run ctamd_planner planner_node --ros-args --params-file config/planner.yaml'),
 )
 
 ENGINE_YAML = 'ctamd_bringup/config/engine.yaml'

@@ -1,0 +1,109 @@
+"""Every parameter of planner_node: the suite-wide keys and the planner's own, all read-only.
+
+The node reads them once at start-up (a solve in flight, the cache families and
+the executor all depend on them): restart it to change one.  From this table
+come the ROS declarations (``ros2 param describe``), config/planner.yaml and the
+README table (``python -m ctamd_runtime.gen_params``).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ctamd_model import ParameterError, SuiteParams
+from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
+
+from .config import SAMPLE_RATE_RANGE, ServiceConfig
+from .frontend import FrontEndConfig
+from .solvers import METHODS
+
+SPEED = dict(unit='rpm', lo=1.0, hi=1.0e5)
+
+
+def _check(cfg: dict):
+    lo, hi = cfg['min_speed_rpm'], cfg['max_speed_rpm']
+    if not lo < hi:
+        raise ConfigError(f'min_speed_rpm {lo:g} must be below max_speed_rpm {hi:g}')
+    for rpm in cfg['speed_grid_rpm']:
+        if not lo <= rpm <= hi:
+            raise ConfigError(f'speed_grid_rpm holds {rpm:g}, outside [{lo:g}, {hi:g}] rpm')
+    rate, (rlo, rhi) = sample_rate(cfg), SAMPLE_RATE_RANGE
+    if not rlo <= rate <= rhi:
+        name = 'sample_rate_hz' if cfg['sample_rate_hz'] else 'control_rate_hz (sample_rate_hz is 0)'
+        raise ConfigError(f'{name} {rate:g} Hz is outside the sample rates [{rlo:g}, {rhi:g}] Hz')
+
+
+SCHEMA = Schema('planner', (
+    SHARED,
+    Param('speed_grid_rpm', [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
+          'engine speeds solved ahead (both directions) and kept in the cache', **SPEED),
+    Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
+          '~/.cache/ctamd_planner)'),
+    Param('method', 'nelder_mead', 'default method of a request that names none', choices=METHODS),
+    Param('sample_rate_hz', 20000.0, 'default trajectory sample rate (0 = control_rate_hz)', unit='Hz',
+          lo=0.0, hi=SAMPLE_RATE_RANGE[1]),
+    Param('hump_velocity', 0.12, 'planned valve speed over the far cogging hump', unit='m/s', lo=0.01, hi=0.29),
+    Param('max_evaluations', 15000, 'Nelder–Mead objective evaluation budget per solve', lo=10, hi=1000000),
+    Param('presolve', True, 'solve the speed grid in the background at start-up'),
+    Param('min_speed_rpm', 100.0, 'lowest engine speed accepted (below: INVALID_REQUEST)', **SPEED),
+    Param('max_speed_rpm', 20000.0, 'highest engine speed accepted (above: INVALID_REQUEST)', **SPEED),
+    Param('confirm_with_reference', True, 'confirm a Nelder–Mead failure with the reference optimum before '
+          'answering INFEASIBLE'),
+    Param('fallback_to_reference', True, 'serve the reference plan when Nelder–Mead fails but the reference '
+          'succeeds'),
+    Param('reference_time_limit', 60.0, 'wall time limit of one reference solve', unit='s', lo=0.1, hi=3600.0),
+    Param('solve_time_limit', 600.0, 'wall time limit of one Nelder–Mead solve', unit='s', lo=0.1, hi=36000.0),
+    Param('request_timeout', 300.0, 'longest a request waits for its solve (then SOLVER_FAILED; the solve '
+          'goes on)', unit='s', lo=0.1, hi=36000.0),
+    Param('solver_threads', 2, 'solve worker threads', lo=1, hi=4),
+    Param('executor_threads', 6, 'MultiThreadedExecutor threads (requests waiting on a solve hold one each; '
+          '2 stay for cached answers)', lo=3, hi=64),
+    Param('publish_depth', 8, 'planned_trajectory history kept per (valve kind, direction) for late joiners',
+          lo=8, hi=1000),
+    Param('service_queue_depth', 256, 'plan_trajectory request queue (a burst beyond it would be dropped by '
+          'DDS; the ROS default is 10)', lo=10, hi=100000),
+), check=_check)
+
+
+def sample_rate(cfg: dict) -> float:
+    """The default sample rate: sample_rate_hz, or the suite's control rate when it is 0."""
+    return cfg['sample_rate_hz'] or cfg['control_rate_hz']
+
+
+def service_config(cfg: dict) -> ServiceConfig:
+    return ServiceConfig(method=cfg['method'], sample_rate_hz=sample_rate(cfg), hump_velocity=cfg['hump_velocity'],
+                         max_evaluations=cfg['max_evaluations'], min_speed_rpm=cfg['min_speed_rpm'],
+                         max_speed_rpm=cfg['max_speed_rpm'], confirm_with_reference=cfg['confirm_with_reference'],
+                         fallback_to_reference=cfg['fallback_to_reference'],
+                         reference_time_limit=cfg['reference_time_limit'], solve_time_limit=cfg['solve_time_limit'])
+
+
+def front_end_config(cfg: dict) -> FrontEndConfig:
+    return FrontEndConfig(executor_threads=cfg['executor_threads'], request_timeout=cfg['request_timeout'],
+                          grid=tuple(cfg['speed_grid_rpm']), presolve=cfg['presolve'])
+
+
+def cache_dir(cfg: dict, default: Path) -> Path:
+    return Path(cfg['cache_dir']).expanduser() if cfg['cache_dir'] else default
+
+
+def load_model(cfg: dict) -> tuple[SuiteParams, str]:
+    """(the engine model, where it came from): model_file ('' = ctamd_model's config/actuator.yaml,
+    else the built-in defaults), with the model.* overrides on top."""
+    path, src = cfg['model_file'], cfg['model_file']
+    if not path:
+        try:
+            from ament_index_python.packages import get_package_share_directory
+            p = Path(get_package_share_directory('ctamd_model')) / 'config' / 'actuator.yaml'
+            path = src = str(p) if p.is_file() else ''
+        except Exception:  # noqa: BLE001 - no ament index: the built-in defaults
+            path = ''
+    suite = SuiteParams.from_yaml(Path(path).expanduser()) if path else SuiteParams()
+    overrides = model_overrides(cfg)
+    for section, values in overrides.items():
+        try:
+            suite = dataclasses.replace(suite, **{section: dataclasses.replace(getattr(suite, section), **values)})
+        except (AttributeError, TypeError) as e:
+            raise ParameterError(f'model override {section}: {e}') from None
+    src = src or 'ctamd_model defaults'
+    return suite, src + (f' + model.* overrides {overrides}' if overrides else '')
