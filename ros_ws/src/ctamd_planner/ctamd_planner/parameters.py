@@ -106,4 +106,5 @@ def load_model(cfg: dict) -> tuple[SuiteParams, str]:
         except (AttributeError, TypeError) as e:
             raise ParameterError(f'model override {section}: {e}') from None
     src = src or 'ctamd_model defaults'
-    return suite, src + (f' + model.* overrides {overrides}' if overrides else '')
+    n = sum(len(v) for v in overrides.values())
+    return suite, src + (f' + {n} model.* overrides' if n else '')

@@ -5,6 +5,7 @@ Adding a method = a Solver subclass with a ``name``, decorated with ``@register`
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from ..plan import Plan
@@ -20,7 +21,7 @@ class Solved:
     note: str = ''
 
 
-class Solver:
+class Solver(ABC):
     """One method: ``lookup`` answers at once (cache, or a cheap method) or gives None; ``solve`` blocks.
 
     Both raise the typed errors of errors.py.  ``runs`` is the shared Runs
@@ -32,11 +33,13 @@ class Solver:
     def __init__(self, runs):
         self.runs = runs
 
+    @abstractmethod
     def lookup(self, job) -> Solved | None:
-        raise NotImplementedError
+        """The answer without a solve, or None."""
 
+    @abstractmethod
     def solve(self, job, guard) -> Solved:
-        raise NotImplementedError
+        """The answer of a solve (blocking; ``guard`` stops it on cancel or deadline)."""
 
 
 SOLVERS: dict[str, type[Solver]] = {}
