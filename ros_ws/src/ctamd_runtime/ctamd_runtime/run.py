@@ -42,7 +42,7 @@ SLICE_S = 0.1          # longest a signal waits for the executor's wait to retur
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)
 _ROS_TYPE = {'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE,
-             'str': Parameter.Type.STRING, 'bool[]': Parameter.Type.BOOL_ARRAY,
+             'str': Parameter.Type.STRING,
              'int[]': Parameter.Type.INTEGER_ARRAY, 'float[]': Parameter.Type.DOUBLE_ARRAY,
              'str[]': Parameter.Type.STRING_ARRAY}
 

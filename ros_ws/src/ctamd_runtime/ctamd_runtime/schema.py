@@ -32,9 +32,22 @@ and from that one table come:
   ``python -m ctamd_runtime.gen_params`` writes both for every node in
   :data:`ctamd_runtime.gen_params.NODES` and a test keeps them in sync.
 
+In the node (rclpy only there)::
+
+    cfg = declare_schema(self, SCHEMA)       # a bad value: ConfigError, run_node exits 2
+    suite = load_suite(cfg['model_file'], model_overrides(cfg))   # the one model rule
+    watch_schema(self, SCHEMA, self._apply)  # after declare_schema; _apply(name, value)
+
+Other helpers: ``SCHEMA.resolve(user, base=cfg)`` re-validates a change
+against a current config, ``SCHEMA.check_value(name, v)`` checks one value,
+``SCHEMA.defaults()``, ``SCHEMA.live``, ``SCHEMA[name]`` (the Param);
+:func:`flatten` / :func:`nest` convert dotted ↔ nested;
+:func:`params_file_section` gives what a node gets from a parsed params file.
+
 Types follow the default: bool, int, float, str, or a non-empty list of int,
-float or str.  A float parameter accepts an integer value (converted); an int
-parameter rejects 2.5.  Ranges (``lo``/``hi``, inclusive) apply to numbers and
+float or str.  A float parameter accepts an integer value (converted) in a
+Python mapping; a ROS params file must still write 20000.0 (rclpy types the
+value first).  An int parameter rejects 2.5.  Ranges (``lo``/``hi``, inclusive) apply to numbers and
 to each element of a numeric list.  ROS cannot type an empty list, so a string
 list spells "empty" as ``['']``: the resolved value drops the '' entries.
 A default of ``None`` (with ``type=``) is an optional parameter: unset unless
@@ -53,7 +66,6 @@ import math
 import re
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
-
 
 SCALARS = (bool, int, float, str)
 _NAME = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$')
