@@ -90,25 +90,37 @@ def plans_6000(suite=None):
 
 BAG_PROFILE = '1500:0.09,3000:0.06,6000:0.09'
 BAG_PROFILE_END = 0.24          # s of simulated time
-BAG_TOPICS = ('/actuator/state', '/actuator/command', '/engine/state', '/valve_events', '/joint_states',
-              '/controller/state', '/clock')
+BAG_TOPICS = ('/actuator/state', '/actuator/command', '/engine/state', '/engine/command', '/valve_events',
+              '/joint_states', '/controller_state')
+BAG_LAST_STEP = 4800            # BAG_PROFILE_END at 20 kHz
 
 
 def bag_counts(bag) -> dict:
-    """Messages per topic up to the profile's end (bag time is simulated time), from a recorded bag.
+    """Distinct messages per lock-step topic up to the profile's end, by the messages' own stamps.
 
-    After the profile ends the supervisor stops the nodes in wall time, so what
-    comes later depends on the machine; up to the end the lock-step run is
-    deterministic.
+    After the profile ends the supervisor stops the nodes in wall time, and the
+    sim re-sends a state that waits for its command, so raw counts and receive
+    times depend on the machine; distinct stamps (or steps) up to the end come
+    from the lock-step run alone and are deterministic.  Topics stamped by wall
+    timers (/diagnostics, /planned_trajectory) are left out.
     """
     from rosbags.highlevel import AnyReader
-    end_ns = int(BAG_PROFILE_END * 1e9)
-    counts = {}
+    end_ns = int(round(BAG_PROFILE_END * 1e9))
+    seen = {}
     with AnyReader([bag]) as r:
-        for c, t, _ in r.messages():
-            if t <= end_ns:
-                counts[c.topic] = counts.get(c.topic, 0) + 1
-    return {k: v for k, v in sorted(counts.items()) if k in BAG_TOPICS}
+        conns = [c for c in r.connections if c.topic in BAG_TOPICS]
+        for c, _, raw in r.messages(connections=conns):
+            m = r.deserialize(raw, c.msgtype)
+            if hasattr(m, 'step'):
+                if m.step > BAG_LAST_STEP:
+                    continue
+                key = ('step', int(m.step))
+            else:
+                key = m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+                if key > end_ns:
+                    continue
+            seen.setdefault(c.topic, set()).add((key, getattr(m, 'valve_name', None), getattr(m, 'direction', None)))
+    return {k: len(v) for k, v in sorted(seen.items())}
 
 
 def record_bag(run_dir, engine_yaml):

@@ -1,4 +1,4 @@
-"""Write golden.json from the current code:  python tests/golden/record.py
+"""Write golden.json from the current code:  python tests/golden/record.py [BAG]
 
 Run once, on the code before a behaviour-preserving redesign (issue 9).
 """
@@ -6,15 +6,17 @@ import json
 import sys
 from pathlib import Path
 
+import golden_runs    # this script's own folder is on sys.path
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-import golden_runs  # noqa: E402
 
 
 def main():
     doc = {'planner': golden_runs.planner_results()}
     print('planner done', flush=True)
     doc['closed_loop_events'] = golden_runs.closed_loop_events(golden_runs.plans_6000())
+    if len(sys.argv) > 1:                # a bag of BAG_PROFILE, e.g. from tests/integration's sweep
+        doc['bag_counts'] = golden_runs.bag_counts(Path(sys.argv[1]))
     (HERE / 'golden.json').write_text(json.dumps(doc, indent=1, sort_keys=True) + '\n')
     print(f"wrote {HERE / 'golden.json'}: {len(doc['closed_loop_events'])} events")
 

@@ -141,3 +141,17 @@ def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp
     assert (bag / 'metadata.yaml').exists()
     run = load_run(bag)
     assert run.t.size > 20 and run.counts["/actuator/state"] == run.t.size
+
+
+def test_bag_counts_match_the_pre_redesign_golden_file(sweep):
+    """Issue 9's behaviour check: this profile records the same lock-step messages as before the
+    redesign (tests/golden/golden.json, counted by tests/golden/golden_runs.py:bag_counts)."""
+    import importlib.util
+    import json
+    golden = Path(__file__).resolve().parents[1] / 'golden'
+    spec = importlib.util.spec_from_file_location('golden_runs', golden / 'golden_runs.py')
+    runs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(runs)
+    assert PROFILE == runs.BAG_PROFILE
+    _, bag = sweep
+    assert runs.bag_counts(bag) == json.loads((golden / 'golden.json').read_text())['bag_counts']
