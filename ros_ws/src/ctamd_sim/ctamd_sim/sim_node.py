@@ -2,7 +2,8 @@
 
 The protocol (lock-step and free-run, watchdog, re-publish, duplicate and
 rejected commands, counters) is :class:`ctamd_sim.lockstep.LockStepServer`;
-this node declares the parameters, creates the endpoints and forwards to it.
+this node declares the parameters, creates the endpoints and forwards to it;
+:mod:`ctamd_sim.convert` builds the messages.
 
 QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
 volatile (LOCKSTEP_QOS) — a lost lock-step message would stall the loop until
@@ -20,15 +21,12 @@ Wall-clock timers use a steady clock, so ``use_sim_time`` set on this node
 """
 from __future__ import annotations
 
-import array
 import sys
 import time
 
-import numpy as np
-from builtin_interfaces.msg import Time
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState
 from ctamd_interfaces.srv import SetFault
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -37,12 +35,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from ctamd_model import ParameterError, electrical_torque
+from ctamd_model import ParameterError
 from ctamd_runtime.run import run_node
 
 from . import config as simcfg
+from . import convert
 from .engine_sim import EngineSim
-from .faults import FAULT_NAMES
 from .lockstep import SERVER_PARAMS, LockStepServer, Outputs
 
 # Lock-step needs only one message in flight, but a recorder may lag: a
@@ -95,11 +93,6 @@ def _descriptor(name, default, description, lo, hi, choices=()):
     return d
 
 
-def _stamp(t_ns: int) -> Time:
-    s, ns = divmod(t_ns, 1_000_000_000)
-    return Time(sec=s, nanosec=ns)
-
-
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
@@ -118,20 +111,11 @@ class SimNode(Node):
             v = gp(k.name).value
             cfg[k.name] = list(v) if isinstance(k.default, list) else v
         self.sim = sim = EngineSim(cfg)
-        self.n = sim.n_valves
-        self.names = list(sim.valve_names)
         self.dt_ns = int(round(sim.dt * 1e9))
         if abs(self.dt_ns - sim.dt * 1e9) > 1e-6 * sim.dt * 1e9:
             raise ParameterError(f'control_dt {sim.dt} s is not a whole number of nanoseconds')
 
-        # preallocated messages
-        self._st = ActuatorState()
-        self._st.valve_names = list(self.names)
-        self._clk = ClockMsg()
-        self._es = EngineState()
-        self._js = JointState()
-        self._js.name = list(self.names)
-
+        self.msgs = convert.StateMessages(sim.valve_names, self.dt_ns, sim.params)
         self.pub_state = self.create_publisher(ActuatorState, 'actuator/state', LOCKSTEP_QOS)
         self.pub_clock = self.create_publisher(ClockMsg, '/clock', LOCKSTEP_QOS)
         self.pub_engine = self.create_publisher(EngineState, 'engine/state', LOCKSTEP_QOS)
@@ -150,7 +134,7 @@ class SimNode(Node):
         self.create_timer(gp('diagnostics_period').value, self._on_diagnostics, clock=steady)
         self.server.start()
         self.get_logger().info(
-            f'{mode}: {self.n} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
+            f'{mode}: {sim.n_valves} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
             f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
             f'waiting for actuator/command step 0')
 
@@ -164,48 +148,19 @@ class SimNode(Node):
 
     # -- publishing (the server decides what and when) ----------------------
     def _pub_engine(self, m):
-        es = self._es
-        es.header.stamp = _stamp(m.step * self.dt_ns)
-        es.step = m.step
-        es.speed_rpm = m.speed_rpm
-        es.speed_command_rpm = m.speed_command_rpm
-        es.crank_angle_deg = m.crank_angle_deg
-        es.cycle = m.cycle
-        self.pub_engine.publish(es)
+        self.pub_engine.publish(self.msgs.engine_state(m))
 
     def _pub_state(self, m, watchdog_tripped):
-        stamp = _stamp(m.step * self.dt_ns)
-        st = self._st
-        st.header.stamp = stamp
-        st.step = m.step
-        st.theta_m = m.theta_m.tolist()
-        st.omega_m = m.omega_m.tolist()
-        st.current = m.current.tolist()
-        st.lift = m.lift.tolist()
-        st.voltage = m.voltage.tolist()
-        st.seated = m.seated.tolist()
-        st.at_stop = m.at_stop.tolist()
-        st.fault = m.fault.tobytes()
-        st.last_impact_velocity = m.last_impact_velocity.tolist()
-        st.impact_count = m.impact_count.tolist()
-        st.watchdog_tripped = watchdog_tripped
-        self._clk.clock = stamp
-        self.pub_clock.publish(self._clk)
+        st = self.msgs.actuator_state(m, watchdog_tripped)
+        self.pub_clock.publish(self.msgs.clock(m.step))
         self.pub_state.publish(st)
 
     def _pub_joints(self, m):
-        js = self._js
-        js.header.stamp = _stamp(m.step * self.dt_ns)
-        js.position = m.theta_m.tolist()
-        js.velocity = m.omega_m.tolist()
-        js.effort = electrical_torque(self.sim.params, m.theta_m, m.current).tolist()
-        self.pub_joint.publish(js)
+        self.pub_joint.publish(self.msgs.joint_state(m))
 
-    # -- callbacks ---------------------------------------------------------
+    # -- callbacks -----------------------------------------------------------
     def _on_command(self, msg):
-        volts = msg.voltage
-        v = np.frombuffer(volts, dtype=np.float64) if isinstance(volts, array.array) else np.asarray(volts, float)
-        self.server.on_command(msg.step, v, msg.valve_names)
+        self.server.on_command(msg.step, convert.command_voltage(msg.voltage), msg.valve_names)
 
     def _on_engine_command(self, msg):
         self.server.on_engine_command(msg.speed_rpm)
@@ -215,34 +170,7 @@ class SimNode(Node):
         return resp
 
     def _on_diagnostics(self):
-        sim, server = self.sim, self.server
-        rate = server.step_rate()
-        codes = sim.fault_codes
-        faulty = [f'{nm}:{FAULT_NAMES[int(c)]}' for nm, c in zip(self.names, codes.tolist()) if c]
-        st = DiagnosticStatus(name='ctamd_sim: plant', hardware_id='ctamd_sim')
-        if server.watchdog_tripped:
-            st.level, st.message = DiagnosticStatus.ERROR, 'watchdog tripped: no actuator/command, holding 0 V'
-        elif faulty:
-            st.level, st.message = DiagnosticStatus.WARN, f'{len(faulty)} valve fault(s)'
-        elif not server.first_command and server.mode == 'lock_step':
-            st.level, st.message = DiagnosticStatus.OK, 'waiting for the first actuator/command'
-        else:
-            st.level, st.message = DiagnosticStatus.OK, f'{server.mode} at {rate:.0f} steps/s'
-        vals = dict(mode=server.mode, step=sim.step_index, sim_time=f'{sim.time:.6f}', step_rate=f'{rate:.1f}',
-                    real_time_factor=f'{rate * sim.dt:.4f}', watchdog_tripped=server.watchdog_tripped,
-                    faults=' '.join(faulty) or 'none', rejected_commands=server.rejected_commands,
-                    overcurrent_trips=sim.counters['overcurrent_trips'], impacts=sim.impact_total,
-                    crank_angle_deg=f'{sim.crank_angle_deg:.2f}', engine_speed_rpm=f'{sim.engine_speed_rpm:.1f}',
-                    **server.counters)
-        e = sim.energy     # per valve, J since start (no ActuatorState field carries these)
-        vals['supply_energy_J'] = ' '.join(f'{x:.6g}' for x in e.supply.tolist())
-        vals['clamp_energy_J'] = ' '.join(f'{x:.6g}' for x in e.clamp.tolist())
-        vals['ohmic_energy_J'] = ' '.join(f'{x:.6g}' for x in e.ohmic.tolist())
-        vals['backend'] = sim.backend
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = _stamp(sim.step_index * self.dt_ns)
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(convert.diagnostics(self.sim, self.server, self.server.step_rate(), self.dt_ns))
 
 
 def _params_file_says_lean(argv) -> bool:

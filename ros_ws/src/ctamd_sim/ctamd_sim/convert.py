@@ -1,0 +1,122 @@
+"""Messages ↔ sim state: the one place ctamd_sim turns Measurements into ROS messages and back.
+
+ActuatorState, EngineState, /clock and JointState are preallocated and refilled
+each step (the lock-step loop publishes them at the step rate).  Fault names
+and diagnostic levels come from the generated message types.
+"""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from ctamd_interfaces.msg import ActuatorState, EngineState
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ctamd_model import electrical_torque
+
+# {code: name} from ActuatorState's FAULT_* constants ('FAULT_OPEN_CIRCUIT' -> 'open_circuit')
+FAULT_NAMES = {getattr(ActuatorState, a): a[len('FAULT_'):].lower()
+               for a in dir(ActuatorState) if a.startswith('FAULT_')}
+
+
+def stamp(t_ns: int) -> Time:
+    s, ns = divmod(t_ns, 1_000_000_000)
+    return Time(sec=s, nanosec=ns)
+
+
+def command_voltage(voltage) -> np.ndarray:
+    """ActuatorCommand.voltage as a float64 array (no copy when rclpy hands over an array.array)."""
+    if isinstance(voltage, array.array):
+        return np.frombuffer(voltage, dtype=np.float64)
+    return np.asarray(voltage, dtype=np.float64)
+
+
+class StateMessages:
+    """The preallocated messages of one step k: header stamps and /clock are k·dt."""
+
+    def __init__(self, valve_names, dt_ns: int, actuator_params):
+        self.dt_ns = dt_ns
+        self.params = actuator_params          # for the joint_states effort (electrical torque)
+        self._k, self._stamp = None, None
+        self.actuator = ActuatorState()
+        self.actuator.valve_names = list(valve_names)
+        self.engine = EngineState()
+        self.clock_msg = Clock()
+        self.joints = JointState()
+        self.joints.name = list(valve_names)
+
+    def _stamp_of(self, k: int) -> Time:
+        if k != self._k:
+            self._k, self._stamp = k, stamp(k * self.dt_ns)
+        return self._stamp
+
+    def engine_state(self, m) -> EngineState:
+        es = self.engine
+        es.header.stamp = self._stamp_of(m.step)
+        es.step = m.step
+        es.speed_rpm = m.speed_rpm
+        es.speed_command_rpm = m.speed_command_rpm
+        es.crank_angle_deg = m.crank_angle_deg
+        es.cycle = m.cycle
+        return es
+
+    def actuator_state(self, m, watchdog_tripped: bool) -> ActuatorState:
+        st = self.actuator
+        st.header.stamp = self._stamp_of(m.step)
+        st.step = m.step
+        st.theta_m = m.theta_m.tolist()
+        st.omega_m = m.omega_m.tolist()
+        st.current = m.current.tolist()
+        st.lift = m.lift.tolist()
+        st.voltage = m.voltage.tolist()
+        st.seated = m.seated.tolist()
+        st.at_stop = m.at_stop.tolist()
+        st.fault = m.fault.tobytes()
+        st.last_impact_velocity = m.last_impact_velocity.tolist()
+        st.impact_count = m.impact_count.tolist()
+        st.watchdog_tripped = watchdog_tripped
+        return st
+
+    def clock(self, k: int) -> Clock:
+        self.clock_msg.clock = self._stamp_of(k)
+        return self.clock_msg
+
+    def joint_state(self, m) -> JointState:
+        js = self.joints
+        js.header.stamp = self._stamp_of(m.step)
+        js.position = m.theta_m.tolist()
+        js.velocity = m.omega_m.tolist()
+        js.effort = electrical_torque(self.params, m.theta_m, m.current).tolist()
+        return js
+
+
+def diagnostics(sim, server, rate: float, dt_ns: int) -> DiagnosticArray:
+    """One DiagnosticStatus of the plant and the lock-step server: step rate, counters, faults, and
+    the per-valve supply / clamp / ohmic energy (J, valve_names order), which ActuatorState has no field for."""
+    faulty = [f'{nm}:{FAULT_NAMES[int(c)]}' for nm, c in zip(sim.valve_names, sim.fault_codes.tolist()) if c]
+    st = DiagnosticStatus(name='ctamd_sim: plant', hardware_id='ctamd_sim')
+    if server.watchdog_tripped:
+        st.level, st.message = DiagnosticStatus.ERROR, 'watchdog tripped: no actuator/command, holding 0 V'
+    elif faulty:
+        st.level, st.message = DiagnosticStatus.WARN, f'{len(faulty)} valve fault(s)'
+    elif not server.first_command and server.mode == 'lock_step':
+        st.level, st.message = DiagnosticStatus.OK, 'waiting for the first actuator/command'
+    else:
+        st.level, st.message = DiagnosticStatus.OK, f'{server.mode} at {rate:.0f} steps/s'
+    vals = dict(mode=server.mode, step=sim.step_index, sim_time=f'{sim.time:.6f}', step_rate=f'{rate:.1f}',
+                real_time_factor=f'{rate * sim.dt:.4f}', watchdog_tripped=server.watchdog_tripped,
+                faults=' '.join(faulty) or 'none', rejected_commands=server.rejected_commands,
+                overcurrent_trips=sim.counters['overcurrent_trips'], impacts=sim.impact_total,
+                crank_angle_deg=f'{sim.crank_angle_deg:.2f}', engine_speed_rpm=f'{sim.engine_speed_rpm:.1f}',
+                **server.counters)
+    e = sim.energy
+    for key, x in (('supply_energy_J', e.supply), ('clamp_energy_J', e.clamp), ('ohmic_energy_J', e.ohmic)):
+        vals[key] = ' '.join(f'{v:.6g}' for v in x.tolist())
+    vals['backend'] = sim.backend
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
+    arr = DiagnosticArray(status=[st])
+    arr.header.stamp = stamp(sim.step_index * dt_ns)
+    return arr
