@@ -1,23 +1,15 @@
-"""sim_node: the ROS 2 wiring of :class:`ctamd_sim.EngineSim` and its lock-step server.
+"""sim_node: the ROS 2 wiring of :class:`ctamd_sim.EngineSim`.
 
-The protocol (lock-step and free-run, watchdog, re-publish, duplicate and
-rejected commands, counters) is :class:`ctamd_sim.lockstep.LockStepServer`;
-this node declares the parameters, creates the endpoints and forwards to it;
-:mod:`ctamd_sim.convert` builds the messages.
+The lock-step protocol is :class:`ctamd_sim.lockstep.LockStepServer`, the messages
+are built by :mod:`ctamd_sim.convert`; this node declares the parameters, creates
+the endpoints and forwards to them.
 
 QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
-volatile (LOCKSTEP_QOS) — a lost lock-step message would stall the loop until
-the re-publish, so reliability is worth its cost; volatile because a late
-joiner must not receive stale steps.  joint_states is best effort (viewers
-only).  /diagnostics uses the default (reliable, depth 10).
-
-/diagnostics (every ``diagnostics_period`` s): step rate, real-time factor,
-counters of accepted/rejected/clamped commands, watchdog, faults, impacts,
-and per-valve supply / clamp / ohmic energy (J, in valve_names order,
-space-separated) — ActuatorState has no field for them.
-
-Wall-clock timers use a steady clock, so ``use_sim_time`` set on this node
-(e.g. by a shared ``/**`` params file) cannot stall its own watchdog.
+volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
+the re-publish, and a late joiner must not receive stale steps.  joint_states
+is best effort (viewers only); /diagnostics the default (reliable, depth 10).
+Timers use a steady clock, so ``use_sim_time`` set on this node (e.g. by a
+shared ``/**`` params file) cannot stall its own watchdog.
 """
 from __future__ import annotations
 
@@ -51,6 +43,7 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliabili
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
 
+# ---- parameters: declared and read in this one block (NODE_PARAMS .. declare_parameters) -------
 # Node-level parameters: (name, default, description, lo, hi)
 NODE_PARAMS = (
     ('mode', 'lock_step', 'lock_step (wait for each command) | free_run (wall timer, hold last command)',
@@ -93,6 +86,24 @@ def _descriptor(name, default, description, lo, hi, choices=()):
     return d
 
 
+def declare_parameters(node) -> tuple[dict, dict]:
+    """Declare every parameter; return (this node's own settings, the EngineSim config), flat."""
+    for name, default, desc, lo, hi in NODE_PARAMS:
+        node.declare_parameter(name, default, _descriptor(name, default, desc, lo, hi))
+    for k in simcfg.SCHEMA:
+        node.declare_parameter(k.name, k.default, _descriptor(k.name, k.default, k.description, k.lo, k.hi,
+                                                              k.choices))
+    own = {name: node.get_parameter(name).value for name, *_ in NODE_PARAMS}
+    if own['mode'] not in ('lock_step', 'free_run'):
+        raise ParameterError(f"parameter mode must be 'lock_step' or 'free_run', got {own['mode']!r}")
+    sim_cfg = {}
+    for k in simcfg.SCHEMA:
+        v = node.get_parameter(k.name).value
+        sim_cfg[k.name] = list(v) if isinstance(k.default, list) else v
+    return own, sim_cfg
+# ---- end of the parameter block -----------------------------------------------------------------
+
+
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
@@ -101,20 +112,11 @@ class SimNode(Node):
         if self.get_parameter('use_sim_time').value:
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
             self.get_logger().info('use_sim_time ignored: the sim publishes /clock itself')
-        self._declare()
-        gp = self.get_parameter
-        mode = gp('mode').value
-        if mode not in ('lock_step', 'free_run'):
-            raise ParameterError(f"parameter mode must be 'lock_step' or 'free_run', got {mode!r}")
-        cfg = {}
-        for k in simcfg.SCHEMA:
-            v = gp(k.name).value
-            cfg[k.name] = list(v) if isinstance(k.default, list) else v
-        self.sim = sim = EngineSim(cfg)
+        own, sim_cfg = declare_parameters(self)
+        self.sim = sim = EngineSim(sim_cfg)
         self.dt_ns = int(round(sim.dt * 1e9))
         if abs(self.dt_ns - sim.dt * 1e9) > 1e-6 * sim.dt * 1e9:
             raise ParameterError(f'control_dt {sim.dt} s is not a whole number of nanoseconds')
-
         self.msgs = convert.StateMessages(sim.valve_names, self.dt_ns, sim.params)
         self.pub_state = self.create_publisher(ActuatorState, 'actuator/state', LOCKSTEP_QOS)
         self.pub_clock = self.create_publisher(ClockMsg, '/clock', LOCKSTEP_QOS)
@@ -123,7 +125,7 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.server = LockStepServer(
             sim, Outputs(self._pub_engine, self._pub_state, self._pub_joints),
-            **{name: gp(name).value for name in SERVER_PARAMS},
+            **{name: own[name] for name in SERVER_PARAMS},
             subscriber_count=self.pub_state.get_subscription_count, clock=time.monotonic, log=self.get_logger())
         self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, LOCKSTEP_QOS)
@@ -131,22 +133,14 @@ class SimNode(Node):
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.server.timer_period, self.server.on_timer, clock=steady)
-        self.create_timer(gp('diagnostics_period').value, self._on_diagnostics, clock=steady)
+        self.create_timer(own['diagnostics_period'], self._on_diagnostics, clock=steady)
         self.server.start()
         self.get_logger().info(
-            f'{mode}: {sim.n_valves} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
+            f'{self.server.mode}: {sim.n_valves} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
             f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
             f'waiting for actuator/command step 0')
 
-    # -- parameters --------------------------------------------------------
-    def _declare(self):
-        for name, default, desc, lo, hi in NODE_PARAMS:
-            self.declare_parameter(name, default, _descriptor(name, default, desc, lo, hi))
-        for k in simcfg.SCHEMA:
-            self.declare_parameter(k.name, k.default, _descriptor(k.name, k.default, k.description, k.lo, k.hi,
-                                                                  k.choices))
-
-    # -- publishing (the server decides what and when) ----------------------
+    # outputs: LockStepServer decides what is published and when
     def _pub_engine(self, m):
         self.pub_engine.publish(self.msgs.engine_state(m))
 
@@ -158,7 +152,6 @@ class SimNode(Node):
     def _pub_joints(self, m):
         self.pub_joint.publish(self.msgs.joint_state(m))
 
-    # -- callbacks -----------------------------------------------------------
     def _on_command(self, msg):
         self.server.on_command(msg.step, convert.command_voltage(msg.voltage), msg.valve_names)
 
@@ -173,30 +166,24 @@ class SimNode(Node):
         self.pub_diag.publish(convert.diagnostics(self.sim, self.server, self.server.step_rate(), self.dt_ns))
 
 
-def _params_file_says_lean(argv) -> bool:
-    """parameter_services: false in a --params-file (sim_node, sim or /** section)."""
+def _lean_requested(argv) -> bool:
+    """parameter_services:=false on the command line, or in a --params-file (sim_node, sim or /**
+    section).  Read before the node exists: rclpy starts the parameter services in the Node constructor."""
     argv = list(argv or [])
-    for i, a in enumerate(argv[:-1]):
-        if a == '--params-file':
+    if any(a.replace(' ', '').lower() == 'parameter_services:=false' for a in argv):
+        return True
+    for flag, path in zip(argv, argv[1:]):
+        if flag == '--params-file':
             try:
                 import yaml
-                with open(argv[i + 1]) as fh:
+                with open(path) as fh:
                     doc = yaml.safe_load(fh) or {}
             except (OSError, ValueError):
                 return False
-            for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim'):
-                p = ((doc.get(sect) or {}).get('ros__parameters') or {})
-                if p.get('parameter_services') is False:
-                    return True
+            if any(((doc.get(sect) or {}).get('ros__parameters') or {}).get('parameter_services') is False
+                   for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim')):
+                return True
     return False
-
-
-def _lean_requested(argv) -> bool:
-    """parameter_services:=false on the command line, or in a --params-file.  Read before the
-    node exists: rclpy starts the parameter services in the Node constructor."""
-    argv = list(argv or [])
-    return (any(a.replace(' ', '').lower() == 'parameter_services:=false' for a in argv)
-            or _params_file_says_lean(argv))
 
 
 def _final_counters(node: SimNode):
@@ -208,6 +195,7 @@ def main(args=None):
     lean = _lean_requested(sys.argv if args is None else args)
     return run_node(lambda: SimNode(start_parameter_services=not lean), name='sim', args=args,
                     config_errors=(ParameterError,), on_exit=_final_counters)
+
 
 if __name__ == '__main__':
     sys.exit(main())
