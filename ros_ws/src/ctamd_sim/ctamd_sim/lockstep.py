@@ -1,6 +1,6 @@
 """The sim's side of the lock-step protocol, without rclpy (sim_node.py wires it to ROS).
 
-Mode ``lock_step`` (default):
+Mode ``lock_step`` (default; docs/design.md §2.4):
 
 1. the server publishes the state of step k: ``engine/state`` first (so a
    driver that needs the crank angle of step k can pair them by ``step``),
