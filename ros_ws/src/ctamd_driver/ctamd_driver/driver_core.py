@@ -39,7 +39,7 @@ from .controller import ControllerGains, IterativeLearning, TrackingController
 from .events import EventMetrics, EventRecorder
 from .fastmodel import FastModel, finite_or
 from .observer import StateObserver
-from .plans import Plan, PlanError, PlanStore, ReplanPolicy
+from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
 from .supervisor import Supervisor, SupervisorParams, fault_names
 from .timing import EventScheduler, TimingParams, build_valve_timing, parse_valve_name
 
@@ -103,6 +103,56 @@ class EngineInput:
     speed_rpm: float
     cycle: int = 0
     step: int | None = None
+
+
+# -- what one step's stages hand on (arrays per valve) -------------------------------
+@dataclass(slots=True)
+class _Sensed:
+    """The measurement, validated (stage measure)."""
+    t: float
+    theta: np.ndarray            # rad, measured (NaN where the sensor failed)
+    current: np.ndarray          # A, measured (NaN where the sensor failed)
+    sensor_ok: np.ndarray        # angle and current finite
+    all_ok: bool
+    seated: np.ndarray
+    at_stop: np.ndarray
+    voltage: np.ndarray          # V the drive applied (NaN → 0)
+    plant_fault: np.ndarray      # plant fault code per valve
+    new_impact: np.ndarray       # a landing since the last step
+    any_impact: bool
+    impact_velocity: np.ndarray  # m/s where new_impact, else NaN
+
+
+@dataclass(slots=True)
+class _Estimate:
+    """The observer's state (stage observe)."""
+    theta: np.ndarray
+    omega: np.ndarray
+    disturbance: np.ndarray
+    current: np.ndarray          # measured, the observer's where the sensor failed
+    lift: np.ndarray             # from the estimated angle
+    lift_meas: np.ndarray        # from the measured angle (the estimate's where NaN)
+
+
+@dataclass(slots=True)
+class _Reference:
+    """Each valve's plan sample and how to control it (stage reference)."""
+    theta: np.ndarray
+    omega: np.ndarray
+    current: np.ndarray
+    voltage: np.ndarray
+    lift: np.ndarray
+    feedback: np.ndarray         # position feedback on
+    track: np.ndarray            # following a plan sample (the tracking check applies)
+    zero_current: np.ndarray     # landing past the hump: drive the current to zero
+    ext_torque: np.ndarray | None = None   # N·m the plan counts on (None: no plan has any)
+    ilc_u: np.ndarray | None = None        # learned feedforward current and its rate (learning on)
+    ilc_du: np.ndarray | None = None
+
+    def track_sample(self, i: int, smp: PlanSample):
+        self.theta[i], self.omega[i], self.current[i], self.voltage[i], self.lift[i] = (
+            smp.theta_m, smp.omega_m, smp.current, smp.voltage, smp.lift)
+        self.feedback[i] = True
 
 
 class DriverCore:
@@ -264,7 +314,7 @@ class DriverCore:
         """Steps to ramp the coil to the plan's starting current at precharge_voltage_fraction·bus."""
         if not self.cfg.precharge:
             return 0
-        i0 = abs(float(plan.table[0, 4]))
+        i0 = abs(plan.sample(0).current)
         if i0 < 0.5:
             return 0
         v = self.cfg.precharge_voltage_fraction * self.drive.bus_voltage
@@ -290,8 +340,8 @@ class DriverCore:
                             landing_velocity_limit=self.limits.landing_velocity_max,
                             planned_ohmic_loss=plan.ohmic_loss, safe_close=safe)
         if self.learning:
-            self.ilc.feedforward(i, plan.direction, id(plan), plan.table.shape[0])
-            self.ilc.begin(i, plan.table.shape[0])
+            self.ilc.feedforward(i, plan.direction, id(plan), plan.n_samples)
+            self.ilc.begin(i, plan.n_samples)
 
     def _finish(self, i, t, completed, landing_fallback, note=''):
         m = self.recorder.finish(i, t, completed, landing_fallback, note)
@@ -355,23 +405,42 @@ class DriverCore:
         self._lock_ver[i] = -1
 
     def step(self, m, engine=None, now: float | None = None) -> np.ndarray:
-        """Answer one measurement with the voltage of every valve for the next step."""
-        n, fm, dt = self.n, self.fm, self.dt
+        """Answer one measurement with the voltage of every valve for the next step.
+
+        Stages, in order, each reading what the earlier ones left: measure (the
+        sample, validated) → observe → advance (transitions in progress, landings)
+        → reference (each valve's plan sample) → supervise (faults, aborts) →
+        schedule (events that start now) → control → record.
+        """
         self.counters['steps'] += 1
         if now is not None:
             self.supervisor.heartbeat(now)
+        engine = self._engine_at(m, engine)
+        s = self._measure(m)
+        est = self._observe(s)
+        self._advance(s, est)
+        ref = self._reference(est)
+        faulted, may = self._supervise(s, est, ref)
+        self._schedule(s, est, ref, engine, faulted, may)
+        v, i_ref, fb_current = self._control(est, ref, faulted, s.all_ok)
+        self._record(m, s, est, ref, v, i_ref, fb_current, faulted)
+        return v
+
+    def _engine_at(self, m, engine) -> EngineInput:
+        """The engine at this measurement's step: the crank extrapolated when the engine
+        state lags by some steps; the last finite one when it is NaN."""
         if engine is None:
             engine = EngineInput(m.crank_angle_deg, m.speed_rpm, getattr(m, 'cycle', 0), m.step)
-        # extrapolate the crank to this measurement's step (the engine state may lag by a step)
         crank, rpm = float(engine.crank_angle_deg), float(engine.speed_rpm)
         if not (math.isfinite(crank) and math.isfinite(rpm)):
             crank, rpm = (self._engine.crank_angle_deg, self._engine.speed_rpm) if self._engine else (0.0, 0.0)
         if engine.step is not None and m.step is not None and m.step != engine.step:
-            crank = (crank + 6.0 * rpm * (int(m.step) - int(engine.step)) * dt) % 720.0
-        engine = EngineInput(crank, rpm, engine.cycle, m.step)
-        self._engine = engine
-        t = float(m.time)
+            crank = (crank + 6.0 * rpm * (int(m.step) - int(engine.step)) * self.dt) % 720.0
+        self._engine = EngineInput(crank, rpm, engine.cycle, m.step)
+        return self._engine
 
+    def _measure(self, m) -> _Sensed:
+        """The measurement as arrays: sensor validity, new impacts (impact_count rose)."""
         th_m = np.asarray(m.theta_m, dtype=float)
         i_m = np.asarray(m.current, dtype=float)
         sensor_ok = np.isfinite(th_m) & np.isfinite(i_m)
@@ -380,102 +449,96 @@ class DriverCore:
             self.counters['nan_states'] += 1
         seated = np.asarray(m.seated, dtype=bool)
         at_stop = np.asarray(m.at_stop, dtype=bool)
-        v_applied = finite_or(m.voltage)
         plant_fault = np.asarray(m.fault if getattr(m, 'fault', None) is not None else self._zeros_i, dtype=int)
         impacts = np.asarray(getattr(m, 'impact_count', self._zeros_i), dtype=np.int64)
         new_impact = self._zeros_b if self.prev_impacts is None else impacts > self.prev_impacts
         self.prev_impacts = impacts
         any_impact = bool(new_impact.any())
-        if any_impact:
-            impact_v = np.where(new_impact, np.asarray(m.last_impact_velocity, dtype=float), np.nan)
-        else:
-            impact_v = self._nan
+        impact_v = (np.where(new_impact, np.asarray(m.last_impact_velocity, dtype=float), np.nan) if any_impact
+                    else self._nan)
         self._last_seated, self._last_at_stop = seated, at_stop
-        if self.scheduler.unwrapped is None:
-            self.scheduler.update_crank(crank)
-            self.scheduler.resync(at_stop, closed=False)   # valves that start open close first
-            for i in range(n):
-                self._unlock(i)
+        return _Sensed(float(m.time), th_m, i_m, sensor_ok, all_ok, seated, at_stop, finite_or(m.voltage),
+                       plant_fault, new_impact, any_impact, impact_v)
 
-        th_hat, om_hat, d_hat = self.observer.update(th_m, i_m, v_applied, seated, at_stop)
-        i_f = i_m if all_ok else np.where(np.isfinite(i_m), i_m, self.observer.current)
-        lift_hat = fm.r * (th_hat - fm.seat)
-        lift_meas = fm.r * (th_m - fm.seat) if all_ok else np.where(np.isfinite(th_m), fm.r * (th_m - fm.seat),
-                                                                    lift_hat)
-        sup = self.supervisor
-        phase = self.phase
+    def _observe(self, s: _Sensed) -> _Estimate:
+        """Observer update; where a sensor gave NaN its estimate stands in."""
+        fm = self.fm
+        th_hat, om_hat, d_hat = self.observer.update(s.theta, s.current, s.voltage, s.seated, s.at_stop)
+        i_f = s.current if s.all_ok else np.where(np.isfinite(s.current), s.current, self.observer.current)
+        lift_hat = fm.lift(th_hat)
+        lift_meas = fm.lift(s.theta) if s.all_ok else np.where(np.isfinite(s.theta), fm.lift(s.theta), lift_hat)
+        return _Estimate(th_hat, om_hat, d_hat, i_f, lift_hat, lift_meas)
 
-        # ---- transitions in progress: advance, detect landing ------------------
+    def _advance(self, s: _Sensed, est: _Estimate):
+        """Transitions in progress: next sample, precharge → track → landing, latch or missed landing."""
+        phase, sup, r = self.phase, self.supervisor, self.fm.r
         transit_idx = np.flatnonzero(phase != IDLE)
-        if transit_idx.size:
-            self.j[transit_idx] += 1
-            tmask = phase != IDLE
-            if any_impact:
-                hard = sup.report_landing(tmask & new_impact, impact_v)
-                if hard.any():
-                    self.log.append(f'hard landing on {[self.names[i] for i in np.flatnonzero(hard)]}')
-                self.touched |= tmask & new_impact
-            for i in transit_idx.tolist():
-                plan = self.plan[i]
-                jj = self.j[i]
-                nrow = plan.table.shape[0]
-                if phase[i] == PRECHARGE and jj >= 0:
-                    phase[i] = TRACK
-                if phase[i] == TRACK and jj >= nrow:
-                    phase[i] = LANDING
-                target = at_stop[i] if self.opening[i] else seated[i]
-                self.latch_count[i] = self.latch_count[i] + 1 if (target and jj > 0) else 0
-                if self.latch_count[i] >= self.cfg.latch_confirm_steps:
-                    self._finish(i, t, True, om_hat[i] * fm.r)
-                elif jj >= nrow + self._timeout_steps:
-                    sup.report_missed_landing(self._onehot(i))
-                    self._finish(i, t, False, om_hat[i] * fm.r, note='missed landing')
-
-        # ---- reference for valves in transit ---------------------------------------
-        transit_idx = np.flatnonzero(phase != IDLE)
-        th_r = th_hat.copy()
-        om_r = np.zeros(n)
-        i_r = np.zeros(n)
-        v_r = np.zeros(n)
-        lift_r = lift_hat.copy()
-        fb = np.zeros(n, dtype=bool)
-        track = np.zeros(n, dtype=bool)
-        zero_i = np.zeros(n, dtype=bool)
-        d_plan = None
-        u = du = None
-        if self.learning and transit_idx.size:
-            u, du = np.zeros(n), np.zeros(n)
+        if not transit_idx.size:
+            return
+        self.j[transit_idx] += 1
+        tmask = phase != IDLE
+        if s.any_impact:
+            hard = sup.report_landing(tmask & s.new_impact, s.impact_velocity)
+            if hard.any():
+                self.log.append(f'hard landing on {[self.names[i] for i in np.flatnonzero(hard)]}')
+            self.touched |= tmask & s.new_impact
         for i in transit_idx.tolist():
-            tab = self.plan[i].table
-            ph = phase[i]
-            if ph == TRACK:
-                jj = int(self.j[i])
-                row = tab[jj]
-                th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
-                fb[i] = track[i] = True
-                ext = self.plan[i].ext_torque
-                if ext is not None:
-                    if d_plan is None:
-                        d_plan = np.zeros(n)
-                    d_plan[i] = ext[jj]
-                if u is not None:
-                    uu = self.ilc.u.get((i, self.plan[i].direction))
-                    if uu is not None:
-                        u[i] = uu[jj]
-                        du[i] = (uu[min(jj + 1, uu.size - 1)] - uu[max(jj - 1, 0)]) / (2 * dt)
-            elif ph == PRECHARGE:
-                th_r[i], lift_r[i] = tab[0, 0], tab[0, 3]
-            else:  # LANDING: after the plan's last sample
-                th_r[i], lift_r[i] = tab[-1, 0], tab[-1, 3]
-                if self.touched[i] or abs(th_hat[i]) > self.hump_m:
-                    zero_i[i] = True     # past the far hump or touched down: the cogging latches it
-                else:
-                    fb[i] = True         # short of the hump: the PD keeps pulling it towards the contact
-        err = np.where(fb, lift_r - lift_hat, 0.0) if transit_idx.size else self._zeros
+            jj = self.j[i]
+            nrow = self.plan[i].n_samples
+            if phase[i] == PRECHARGE and jj >= 0:
+                phase[i] = TRACK
+            if phase[i] == TRACK and jj >= nrow:
+                phase[i] = LANDING
+            target = s.at_stop[i] if self.opening[i] else s.seated[i]
+            self.latch_count[i] = self.latch_count[i] + 1 if (target and jj > 0) else 0
+            if self.latch_count[i] >= self.cfg.latch_confirm_steps:
+                self._finish(i, s.t, True, est.omega[i] * r)
+            elif jj >= nrow + self._timeout_steps:
+                sup.report_missed_landing(self._onehot(i))
+                self._finish(i, s.t, False, est.omega[i] * r, note='missed landing')
 
-        # ---- supervisor ------------------------------------------------------------
+    def _reference(self, est: _Estimate) -> _Reference:
+        """Each valve in transit samples its plan: tracking the sample of this step, holding the
+        first one during precharge and the last one while landing; idle valves hold their estimate."""
+        n, phase = self.n, self.phase
+        transit_idx = np.flatnonzero(phase != IDLE)
+        ref = _Reference(est.theta.copy(), np.zeros(n), np.zeros(n), np.zeros(n), est.lift.copy(),
+                         np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
+        if self.learning and transit_idx.size:
+            ref.ilc_u, ref.ilc_du = np.zeros(n), np.zeros(n)
+        for i in transit_idx.tolist():
+            plan = self.plan[i]
+            jj = int(self.j[i])
+            smp = plan.sample(jj)
+            if phase[i] == TRACK:
+                ref.track_sample(i, smp)
+                ref.track[i] = True
+                if plan.ext_torque is not None:
+                    if ref.ext_torque is None:
+                        ref.ext_torque = np.zeros(n)
+                    ref.ext_torque[i] = plan.ext_torque[jj]
+                if ref.ilc_u is not None:
+                    uu = self.ilc.u.get((i, plan.direction))
+                    if uu is not None:
+                        ref.ilc_u[i] = uu[jj]
+                        ref.ilc_du[i] = (uu[min(jj + 1, uu.size - 1)] - uu[max(jj - 1, 0)]) / (2 * self.dt)
+                continue
+            ref.theta[i], ref.lift[i] = smp.theta_m, smp.lift
+            if phase[i] == LANDING:
+                if self.touched[i] or abs(est.theta[i]) > self.hump_m:
+                    ref.zero_current[i] = True  # past the far hump or touched down: the cogging latches it
+                else:
+                    ref.feedback[i] = True      # short of the hump: the PD keeps pulling it towards the contact
+        return ref
+
+    def _supervise(self, s: _Sensed, est: _Estimate, ref: _Reference):
+        """Per-step fault checks; transitions of newly faulted valves are aborted (a safe close
+        survives only faults that still allow actuation).  Returns (faulted, may_actuate)."""
+        sup, phase = self.supervisor, self.phase
+        transit_idx = np.flatnonzero(phase != IDLE)
+        err = np.where(ref.feedback, ref.lift - est.lift, 0.0) if transit_idx.size else self._zeros
         was = sup.faulted()
-        if sup.check_step(i_m, track, err, sensor_ok, plant_fault) or sup.global_faults:
+        if sup.check_step(s.current, ref.track, err, s.sensor_ok, s.plant_fault) or sup.global_faults:
             faulted = sup.faulted()
         else:
             faulted = was
@@ -487,23 +550,30 @@ class DriverCore:
                 self.log.append(f'{self.names[i]}: fault '
                                 f'{fault_names(int(sup.faults[i]) | sup.global_faults)} -> de-energised')
         if faulted.any() and transit_idx.size:
-            # abort transitions of faulted valves (a safe close survives only faults that allow actuation)
             for i in transit_idx.tolist():
                 if not faulted[i] or (self.safe_close[i] and may[i] and not newly[i]):
                     continue
-                self._finish(i, t, False, om_hat[i] * fm.r, note='aborted: ' + sup.summary())
-                fb[i] = track[i] = False
-            transit_idx = np.flatnonzero(phase != IDLE)
-        idle = phase == IDLE
+                self._finish(i, s.t, False, est.omega[i] * self.fm.r, note='aborted: ' + sup.summary())
+                ref.feedback[i] = ref.track[i] = False
+        return faulted, may
 
-        # ---- scheduling ------------------------------------------------------------
+    def _schedule(self, s: _Sensed, est: _Estimate, ref: _Reference, engine: EngineInput, faulted, may):
+        """Start the events the crank has reached (and the safe close of faulted open valves)."""
+        crank, rpm = engine.crank_angle_deg, engine.speed_rpm
+        phase = self.phase
+        if self.scheduler.unwrapped is None:
+            self.scheduler.update_crank(crank)
+            self.scheduler.resync(s.at_stop, closed=False)   # valves that start open close first
+            for i in range(self.n):
+                self._unlock(i)
+        idle = phase == IDLE
         lead_o, lead_c, can_open = self._selection(rpm) if rpm > 0 else self._no_sel
         if not can_open.all():
             self.counters['no_covering_plan_steps'] += 1
         can = can_open & ~faulted if self.enabled else self._zeros_b
         ok_idle = idle & ~faulted
-        dec = self.scheduler.step(crank, rpm if rpm > 0 else 1e-9, dt, lead_o, lead_c,
-                                  ok_idle & seated, ok_idle & at_stop, can)
+        dec = self.scheduler.step(crank, rpm if rpm > 0 else 1e-9, self.dt, lead_o, lead_c,
+                                  ok_idle & s.seated, ok_idle & s.at_stop, can)
         started = []
         for i in np.flatnonzero(dec.missed_open).tolist():
             self._unlock(i)
@@ -513,80 +583,81 @@ class DriverCore:
             why = 'no covering plan' if not can_open[i] else 'not latched or late'
             self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
         for i in np.flatnonzero(dec.start_open).tolist():
-            self._begin(i, self._lock[i], True, t, lift_meas[i], i_f[i], engine, dec.event_deg[i], dec.late_deg[i])
+            self._begin(i, self._lock[i], True, s.t, est.lift_meas[i], est.current[i], engine, dec.event_deg[i],
+                        dec.late_deg[i])
             self._unlock(i)
             started.append(i)
         for i in np.flatnonzero(dec.start_close).tolist():
             if dec.late_deg[i] > self.cfg.timing.max_late_deg:
                 self.counters['late_closings'] += 1
-            self._begin(i, self._lock[i], False, t, lift_meas[i], i_f[i], engine, dec.event_deg[i],
+            self._begin(i, self._lock[i], False, s.t, est.lift_meas[i], est.current[i], engine, dec.event_deg[i],
                         dec.late_deg[i])
             self._unlock(i)
             started.append(i)
-        # ---- safe close of faulted valves latched open -------------------------------
-        if faulted.any():
-            for i in np.flatnonzero(faulted & may & at_stop & idle & ~self.safe_close_done).tolist():
+        if faulted.any():       # safe close of faulted valves latched open
+            for i in np.flatnonzero(faulted & may & s.at_stop & idle & ~self.safe_close_done).tolist():
                 self.safe_close_done[i] = True
                 pc = self.store.for_close(self.kinds[i], rpm if rpm > 0 else 1e9)[0]
                 if pc is None:
                     self.log.append(f'{self.names[i]}: faulted open and no close plan: left latched open')
                     continue
                 self.log.append(f'{self.names[i]}: safe close')
-                self._begin(i, pc, False, t, lift_meas[i], i_f[i], engine, float('nan'), 0.0, safe=True)
+                self._begin(i, pc, False, s.t, est.lift_meas[i], est.current[i], engine, float('nan'), 0.0,
+                            safe=True)
                 self.scheduler.resync(self._onehot(i))
                 self._unlock(i)
                 started.append(i)
         for i in started:
-            if phase[i] == TRACK:        # no precharge: sample 0 now
-                row = self.plan[i].table[0]
-                th_r[i], om_r[i], i_r[i], v_r[i], lift_r[i] = row[0], row[1], row[4], row[5], row[3]
-                fb[i] = True
-        transit = phase != IDLE
-        any_transit = bool(transit.any())
+            if phase[i] == TRACK:        # no precharge: the plan's sample 0 now
+                ref.track_sample(i, self.plan[i].sample(0))
 
-        # ---- control ---------------------------------------------------------------
-        if any_transit:
-            # the observer sees the gas force a plan was made against as a disturbance, but the
-            # plan's current already carries it: cancel only what the plan did not count on
-            d_unplanned = d_hat if d_plan is None else d_hat - d_plan
-            out = self.controller.compute(transit, th_r, om_r, i_r, v_r, th_hat, om_hat, d_unplanned, i_f, u, du, fb)
-            v = out.voltage
-            i_ref = out.current_ref
-            pre = phase == PRECHARGE
-            if pre.any():
-                for i in np.flatnonzero(pre).tolist():
-                    i0 = float(self.plan[i].table[0, 4])
-                    rem = max(int(-self.j[i]), 1) * dt
-                    vv = fm.R * i0 + fm.L * (i0 - i_f[i]) / rem
-                    v[i] = min(max(vv, -self.drive.bus_voltage), self.drive.bus_voltage)
-                    i_ref[i] = i0
-                self.controller.reset(pre)
-            if zero_i.any():   # current loop to zero (P only), no back-EMF or position terms
-                v = np.where(zero_i, np.clip(-self.controller.kp_i * i_f, -self.drive.bus_voltage,
-                                             self.drive.bus_voltage), v)
-                i_ref = np.where(zero_i, 0.0, i_ref)
-                self.controller.reset(zero_i)
-            if faulted.any():
-                v = np.where(~faulted | self.safe_close, v, 0.0)
-            if not all_ok:
-                v = np.where(np.isfinite(v), v, 0.0)
-        else:
-            v = self._zeros.copy()
-            i_ref = self._zeros
+    def _control(self, est: _Estimate, ref: _Reference, faulted, all_ok: bool):
+        """Voltages: the tracking controller, precharge ramps, a zero-current loop after touch-down,
+        0 V for faulted valves (but a safe close).  Returns (voltage, current reference, ΔI or None)."""
+        transit = self.phase != IDLE
+        if not transit.any():
             self.controller.reset()
+            return self._zeros.copy(), self._zeros, None
+        fm, bus = self.fm, self.drive.bus_voltage
+        # the observer sees the gas force a plan was made against as a disturbance, but the
+        # plan's current already carries it: cancel only what the plan did not count on
+        d_unplanned = est.disturbance if ref.ext_torque is None else est.disturbance - ref.ext_torque
+        out = self.controller.compute(transit, ref.theta, ref.omega, ref.current, ref.voltage, est.theta,
+                                      est.omega, d_unplanned, est.current, ref.ilc_u, ref.ilc_du, ref.feedback)
+        v = out.voltage
+        i_ref = out.current_ref
+        pre = self.phase == PRECHARGE
+        if pre.any():
+            for i in np.flatnonzero(pre).tolist():
+                i0 = self.plan[i].sample(0).current
+                rem = max(int(-self.j[i]), 1) * self.dt
+                vv = fm.R * i0 + fm.L * (i0 - est.current[i]) / rem
+                v[i] = min(max(vv, -bus), bus)
+                i_ref[i] = i0
+            self.controller.reset(pre)
+        zero_i = ref.zero_current
+        if zero_i.any():   # current loop to zero (P only), no back-EMF or position terms
+            v = np.where(zero_i, np.clip(-self.controller.kp_i * est.current, -bus, bus), v)
+            i_ref = np.where(zero_i, 0.0, i_ref)
+            self.controller.reset(zero_i)
+        if faulted.any():
+            v = np.where(~faulted | self.safe_close, v, 0.0)
+        if not all_ok:
+            v = np.where(np.isfinite(v), v, 0.0)
+        return v, i_ref, out.feedback_current
 
-        # ---- metrics, learning records ----------------------------------------------
-        self.recorder.update(t, lift_meas, lift_r, i_f, v_applied, impact_v)
-        if self.learning and any_transit:
-            for i in np.flatnonzero(transit & (phase == TRACK)).tolist():
-                self.ilc.record(i, int(self.j[i]), float(out.feedback_current[i]))
-
-        self.state = dict(step=m.step, time=t, reference_lift=lift_r, feedback_lift=lift_hat,
-                          reference_velocity=om_r, feedback_velocity=om_hat, reference_current=i_ref,
-                          feedback_current=i_f, output_voltage=v, transit=transit, faulted=faulted,
-                          seated=seated, at_stop=at_stop, disturbance=d_hat)
+    def _record(self, m, s: _Sensed, est: _Estimate, ref: _Reference, v, i_ref, fb_current, faulted):
+        """Event metrics, the learning record of this step, the state for controller_state()."""
+        transit = self.phase != IDLE
+        self.recorder.update(s.t, est.lift_meas, ref.lift, est.current, s.voltage, s.impact_velocity)
+        if self.learning and fb_current is not None:
+            for i in np.flatnonzero(transit & (self.phase == TRACK)).tolist():
+                self.ilc.record(i, int(self.j[i]), float(fb_current[i]))
+        self.state = dict(step=m.step, time=s.t, reference_lift=ref.lift, feedback_lift=est.lift,
+                          reference_velocity=ref.omega, feedback_velocity=est.omega, reference_current=i_ref,
+                          feedback_current=est.current, output_voltage=v, transit=transit, faulted=faulted,
+                          seated=s.seated, at_stop=s.at_stop, disturbance=est.disturbance)
         self.last_voltage = v
-        return v
 
     def controller_state(self) -> dict:
         """The last step's ControllerState fields (SI units; velocities in m/s)."""

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,6 +39,18 @@ class PlanError(ValueError):
 
 
 CHANNELS = ('theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')
+COLUMN = {c: k for k, c in enumerate(CHANNELS)}      # a channel's column in Plan.table
+
+
+class PlanSample(NamedTuple):
+    """One plan sample at the control step (like JTC's sampled trajectory point)."""
+    time: float       # s from the plan's start
+    theta_m: float    # rad
+    omega_m: float    # rad/s
+    alpha_m: float    # rad/s²
+    lift: float       # m
+    current: float    # A
+    voltage: float    # V
 
 
 @dataclass
@@ -99,6 +112,20 @@ class Plan:
             return float(self.time[0])
         y0, y1 = self.lift[i - 1], self.lift[i]
         return float(self.time[i - 1] + (level - y0) * (self.time[i] - self.time[i - 1]) / (y1 - y0))
+
+    @property
+    def n_samples(self) -> int:
+        """Rows of the resampled table (one per control step)."""
+        return self.table.shape[0]
+
+    def column(self, channel: str) -> np.ndarray:
+        """One channel of the resampled table, per control step."""
+        return self.table[:, COLUMN[channel]]
+
+    def sample(self, j: int) -> PlanSample:
+        """The plan at control step j; before the start the first sample, after the end the last."""
+        j = min(max(int(j), 0), self.table.shape[0] - 1)
+        return PlanSample(float(self.time[0]) + j * self.dt, *self.table[j].tolist())
 
     def resample(self, dt: float):
         """Tabulate the channels at t = j·dt, j = 0..ceil(duration/dt) (linear interpolation)."""
@@ -184,7 +211,7 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
 
 def planned_external_torque(table: np.ndarray, p: ActuatorParams) -> np.ndarray | None:
     """J·α − T_c − k_f·I of a plan's own table rows; None below 1 % of Kc (a plan without one)."""
-    th, alpha, cur = table[:, 0], table[:, 2], table[:, 4]
+    th, alpha, cur = (table[:, COLUMN[c]] for c in ('theta_m', 'alpha_m', 'current'))
     ext = p.J_eq * alpha - cogging_torque(p, th) - torque_factor(p, th) * cur
     return ext if np.max(np.abs(ext)) > 1e-2 * p.Kc else None
 

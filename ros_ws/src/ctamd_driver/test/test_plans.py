@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ctamd_model import DriveParams
-from ctamd_driver.plans import PlanError, PlanStore, ReplanPolicy, validate_plan
+from ctamd_driver.plans import PlanError, PlanSample, PlanStore, ReplanPolicy, validate_plan
 
 from conftest import quintic_plan
 
@@ -91,6 +91,21 @@ def test_store_resamples_and_computes_leads(actuator, drive, limits):
     assert p.lead_open == pytest.approx(2.25e-3, abs=1e-6)   # quintic is symmetric: half-lift at T/2
     q = s.add(quintic_plan(direction='close'))
     assert q.lead_close == pytest.approx(2.25e-3, abs=1e-6)
+
+
+def test_plan_sample_has_named_fields_and_holds_the_ends(actuator, drive, limits):
+    dt = 50e-6
+    st = PlanStore(actuator, drive, limits, dt)
+    p = st.add(quintic_plan(T=4.5e-3, dt=20e-6))       # planned at 20 µs, resampled at 50 µs
+    n = p.n_samples
+    assert n == 91
+    s = p.sample(10)
+    assert isinstance(s, PlanSample) and s.time == pytest.approx(10 * dt)
+    for c in ('theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage'):
+        assert getattr(s, c) == pytest.approx(np.interp(10 * dt, p.time, getattr(p, c)), abs=1e-12)
+        assert p.column(c)[10] == getattr(s, c)
+    assert p.sample(-3) == p.sample(0) and p.sample(0).lift == pytest.approx(0.0, abs=1e-12)
+    assert p.sample(n + 7) == p.sample(n - 1) and p.sample(n - 1).lift == pytest.approx(actuator.full_lift)
 
 
 def test_store_keeps_fastest_when_full(actuator, drive, limits):
