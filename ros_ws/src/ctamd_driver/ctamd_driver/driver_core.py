@@ -27,74 +27,24 @@ plan's last sample, until the contact flag holds for ``latch_confirm_steps``).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ctamd_model import SuiteParams
 
-from .controller import ControllerGains, IterativeLearning, TrackingController
+from .config import DriverConfig
+from .controller import IterativeLearning, TrackingController
 from .events import EventMetrics, EventRecorder
 from .fastmodel import FastModel, finite_or
 from .observer import StateObserver
 from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
-from .supervisor import Supervisor, SupervisorParams, fault_names
-from .timing import EventScheduler, TimingParams, build_valve_timing, parse_valve_name
+from .supervisor import Supervisor, fault_names
+from .timing import EventScheduler, build_valve_timing, parse_valve_name
 
 MODE_LATCHED_CLOSED, MODE_OPENING, MODE_LATCHED_OPEN, MODE_CLOSING, MODE_FAULT, MODE_DISABLED = range(6)
 IDLE, PRECHARGE, TRACK, LANDING = range(4)
-
-
-@dataclass(frozen=True)
-class DriverConfig:
-    dt: float = 50e-6                           # control step, s
-    timing: TimingParams = field(default_factory=TimingParams)
-    gains: ControllerGains = field(default_factory=ControllerGains)
-    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
-    observer_bandwidth_hz: float = 600.0
-    observer_disturbance: bool = True
-    learning: bool = False                      # cycle-to-cycle ILC of the feedforward
-    learning_gain: float = 0.5
-    learning_lead_steps: int = 2
-    learning_smooth_steps: int = 5
-    learning_max_current: float = 30.0
-    precharge: bool = True
-    precharge_voltage_fraction: float = 0.8     # of the bus
-    latch_confirm_steps: int = 2
-    landing_allowance_s: float = 1.0e-3         # time budgeted for bounce + latch after a plan's end (dwell check)
-    start_enabled: bool = True
-    replan_deadband_rpm: float = 50.0
-    replan_deadband_frac: float = 0.02
-    plan_request_timeout: float = 60.0          # s (caller's clock); an uncached solve takes ~10-60 s
-    plan_retry_min: float = 0.5
-    plan_retry_max: float = 8.0
-    prefetch_rpm: tuple = (6000.0,)
-    require_digest_match: bool = True
-    max_speed_rpm: float = 20000.0              # engine-speed commands above are rejected
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> 'DriverConfig':
-        """Nested mapping: top-level scalars plus sections timing / gains / supervisor."""
-        d = dict(d or {})
-        kw = {}
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f'DriverConfig: unknown keys {sorted(unknown)}; known: {sorted(names)}')
-        for k, v in d.items():
-            if k == 'timing':
-                kw[k] = v if isinstance(v, TimingParams) else TimingParams.from_dict(v)
-            elif k == 'gains':
-                kw[k] = v if isinstance(v, ControllerGains) else ControllerGains(**(v or {}))
-            elif k == 'supervisor':
-                kw[k] = v if isinstance(v, SupervisorParams) else SupervisorParams(**(v or {}))
-            elif k == 'prefetch_rpm':
-                kw[k] = tuple(float(x) for x in v)
-            else:
-                kw[k] = v
-        return cls(**kw)
 
 
 @dataclass

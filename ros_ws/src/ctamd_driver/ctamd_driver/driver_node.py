@@ -17,9 +17,10 @@ Client      plan_trajectory (PlanTrajectory), asynchronous: call_async + done
 
 Wall-clock (steady) timers run the planner requests, the stale-state watchdog
 and the diagnostics, so they keep running when simulated time stops.
-Parameters are declared with descriptors (see ``_declare``); the model comes
-from ``model_file`` (a ctamd_model YAML or a ROS params file with a ``/**``
-``model`` section; '' = ctamd_model defaults).
+Parameters: ctamd_driver.parameters.SCHEMA, declared with descriptors (type,
+range, read-only); the model comes from ``model_file`` (a ctamd_model YAML or a
+ROS params file with a ``/**`` ``model`` section; '' = ctamd_model defaults)
+with the ``model.*`` overrides.
 """
 from __future__ import annotations
 
@@ -34,7 +35,6 @@ import sys
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,14 +44,12 @@ from std_srvs.srv import SetBool, Trigger
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
                                   ValveEvent)
 from ctamd_interfaces.srv import PlanTrajectory
-from ctamd_model import SuiteParams
-from ctamd_runtime.run import run_node
+from ctamd_runtime.run import declare_schema, run_node
 
-from .controller import ControllerGains
-from .driver_core import DriverConfig, DriverCore, EngineInput
+from .config import DriverConfig
+from .driver_core import DriverCore, EngineInput
+from .parameters import SCHEMA, suite_of
 from .plans import Plan, PlanError
-from .supervisor import SupervisorParams
-from .timing import TimingParams
 
 # One command is in flight at a time, but a recorder may lag: a reliable
 # writer drops what its history no longer holds, so keep 2000 steps.
@@ -59,74 +57,6 @@ LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=Histor
                           durability=DurabilityPolicy.VOLATILE)
 EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
                         durability=DurabilityPolicy.VOLATILE)
-
-_D, _I, _B, _S, _DA, _IA, _SA = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER,
-                                 ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_STRING,
-                                 ParameterType.PARAMETER_DOUBLE_ARRAY, ParameterType.PARAMETER_INTEGER_ARRAY,
-                                 ParameterType.PARAMETER_STRING_ARRAY)
-
-# (name, default, type, description) — one table, so the YAML keys are documented in one place.
-_DEF_T, _DEF_G, _DEF_S, _DEF_C = TimingParams(), ControllerGains(), SupervisorParams(), DriverConfig()
-PARAMS = [
-    ('model_file', '', _S, "ctamd_model YAML or ROS params file with a '/**' model section ('' = defaults)"),
-    ('control_rate_hz', 20000.0, _D, 'control (lock-step) rate, Hz'),
-    ('plan_method', '', _S, "planner method to request ('' = planner default | nelder_mead | reference | baseline)"),
-    ('valve_names', [''], _SA, "valves in ActuatorState order ([''] = take them from the first actuator state)"),
-    ('exhaust_gas_force_peak', 0.0, _D, 'known exhaust gas force told to the planner for exhaust opening, N'),
-    ('exhaust_gas_force_decay', 0.0, _D, 'its decay time constant, s (0 = planner default)'),
-    ('timing.firing_order', list(_DEF_T.firing_order), _IA, 'firing order (cylinder numbers)'),
-    ('timing.exhaust_open_deg', _DEF_T.exhaust_open_deg, _D, "exhaust: crank deg of its cylinder's cycle at which "
-     'the lift rises through open_ref_fraction'),
-    ('timing.exhaust_close_deg', _DEF_T.exhaust_close_deg, _D, 'exhaust: lift falls through close_ref_fraction'),
-    ('timing.intake_open_deg', _DEF_T.intake_open_deg, _D, 'intake open angle (same meaning)'),
-    ('timing.intake_close_deg', _DEF_T.intake_close_deg, _D, 'intake close angle (same meaning)'),
-    ('timing.open_ref_fraction', _DEF_T.open_ref_fraction, _D, 'lift fraction reached at the open angle'),
-    ('timing.close_ref_fraction', _DEF_T.close_ref_fraction, _D, 'lift fraction passed at the close angle'),
-    ('timing.max_late_deg', _DEF_T.max_late_deg, _D, 'an opening later than this (crank deg) is skipped'),
-    ('timing.start_guard_deg', _DEF_T.start_guard_deg, _D, 'first opening after start lies this far ahead'),
-    ('gains.position_bandwidth_hz', _DEF_G.position_bandwidth_hz, _D, 'position/velocity PD natural frequency'),
-    ('gains.position_damping', _DEF_G.position_damping, _D, 'PD damping ratio'),
-    ('gains.disturbance_gain', _DEF_G.disturbance_gain, _D, 'cancellation of the observed disturbance (0..1)'),
-    ('gains.fb_epsilon', _DEF_G.fb_epsilon, _D, 'regularisation of 1/f_e near mid-stroke (fraction of Kt)'),
-    ('gains.fb_current_max', _DEF_G.fb_current_max, _D, 'feedback current cap, A'),
-    ('gains.current_bandwidth_hz', _DEF_G.current_bandwidth_hz, _D, 'current PI crossover, Hz'),
-    ('gains.current_margin', _DEF_G.current_margin, _D, 'current reference limit, fraction of the drive limit'),
-    ('gains.current_guard', _DEF_G.current_guard, _D, 'one-step current guard, fraction of the drive limit'),
-    ('gains.voltage_margin', _DEF_G.voltage_margin, _D, 'voltage limit, fraction of the bus'),
-    ('observer.bandwidth_hz', _DEF_C.observer_bandwidth_hz, _D, 'observer bandwidth, Hz'),
-    ('observer.disturbance', _DEF_C.observer_disturbance, _B, 'estimate a lumped disturbance torque'),
-    ('learning.enabled', _DEF_C.learning, _B, 'cycle-to-cycle iterative learning of the feedforward'),
-    ('learning.gain', _DEF_C.learning_gain, _D, 'ILC gain (0..1)'),
-    ('learning.lead_steps', _DEF_C.learning_lead_steps, _I, 'ILC phase lead, steps'),
-    ('learning.smooth_steps', _DEF_C.learning_smooth_steps, _I, 'ILC zero-phase smoothing width, steps'),
-    ('learning.max_current', _DEF_C.learning_max_current, _D, 'ILC correction limit, A'),
-    ('supervisor.overcurrent_a', _DEF_S.overcurrent_a, _D, "over-current fault level, A (0 = the drive's limit)"),
-    ('supervisor.tracking_tol_m', _DEF_S.tracking_tol_m, _D, 'tracking error tolerance, m of lift'),
-    ('supervisor.tracking_debounce_steps', _DEF_S.tracking_debounce_steps, _I, 'consecutive steps beyond it'),
-    ('supervisor.hard_landing_velocity', _DEF_S.hard_landing_velocity, _D, 'hard landing fault level, m/s'),
-    ('supervisor.landing_timeout_s', _DEF_S.landing_timeout_s, _D, 'missed landing after plan end + this, s'),
-    ('supervisor.sensor_nan_steps', _DEF_S.sensor_nan_steps, _I, 'NaN samples in a row before a sensor fault'),
-    ('supervisor.stale_timeout_s', _DEF_S.stale_timeout_s, _D, 'no actuator state for this long (wall s): fault'),
-    ('wait_for_subscribers', 1, _I, 'answer the first actuator state only once actuator/command has this many '
-     'subscribers (the sim, plus a recorder that must not miss a step)'),
-    ('precharge', _DEF_C.precharge, _B, "ramp the coil to the plan's starting current before it starts"),
-    ('precharge_voltage_fraction', _DEF_C.precharge_voltage_fraction, _D, 'pre-charge voltage, fraction of bus'),
-    ('latch_confirm_steps', _DEF_C.latch_confirm_steps, _I, 'contact flag steps that end a transition'),
-    ('start_enabled', _DEF_C.start_enabled, _B, 'run valve events from the start'),
-    ('plans.deadband_rpm', _DEF_C.replan_deadband_rpm, _D, 're-plan when the speed command moves more than this'),
-    ('plans.deadband_frac', _DEF_C.replan_deadband_frac, _D, '... or this fraction of it'),
-    ('plans.request_timeout', _DEF_C.plan_request_timeout, _D, 'a plan request without answer fails after, wall s'),
-    ('plans.retry_min', _DEF_C.plan_retry_min, _D, 'first retry after a failed request, s'),
-    ('plans.retry_max', _DEF_C.plan_retry_max, _D, 'longest retry backoff, s'),
-    ('plans.prefetch_rpm', list(_DEF_C.prefetch_rpm), _DA, 'speeds to request at start (a covering plan early)'),
-    ('plans.require_digest_match', _DEF_C.require_digest_match, _B, 'reject plans made with another model'),
-    ('max_speed_rpm', _DEF_C.max_speed_rpm, _D, 'engine-speed commands above are rejected'),
-    ('controller_state_decimation', 20, _I, 'publish controller_state every N steps (0 = never)'),
-    ('diagnostics_period', 1.0, _D, '/diagnostics period, wall s'),
-    ('stale_check_period', 0.05, _D, 'stale-state watchdog period, wall s'),
-    ('plan_request_period', 0.1, _D, 'planner request timer period, wall s'),
-]
-
 
 def _stamp(t: float) -> TimeMsg:
     sec = int(math.floor(t))
@@ -151,38 +81,17 @@ class DriverNode(Node):
         super().__init__('driver', **kw)
         if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        for name, default, ptype, desc in PARAMS:
-            self.declare_parameter(name, default, ParameterDescriptor(name=name, type=ptype, description=desc,
-                                                                      read_only=True))
-        g = lambda n: self.get_parameter(n).value  # noqa: E731
-        self.suite = SuiteParams.from_yaml(g('model_file')) if g('model_file') else SuiteParams()
-        rate = float(g('control_rate_hz'))
-        timing = TimingParams(firing_order=tuple(g('timing.firing_order')),
-                              **{k: float(g(f'timing.{k}')) for k in (
-                                  'exhaust_open_deg', 'exhaust_close_deg', 'intake_open_deg', 'intake_close_deg',
-                                  'open_ref_fraction', 'close_ref_fraction', 'max_late_deg', 'start_guard_deg')})
-        gains = ControllerGains(**{k: float(g(f'gains.{k}')) for k in ControllerGains.__dataclass_fields__})
-        sup = SupervisorParams(**{k: (int(g(f'supervisor.{k}')) if k.endswith('_steps') else float(g(f'supervisor.{k}')))
-                                  for k in SupervisorParams.__dataclass_fields__})
-        self.cfg = DriverConfig(
-            dt=1.0 / rate, timing=timing, gains=gains, supervisor=sup,
-            observer_bandwidth_hz=float(g('observer.bandwidth_hz')), observer_disturbance=bool(g('observer.disturbance')),
-            learning=bool(g('learning.enabled')), learning_gain=float(g('learning.gain')),
-            learning_lead_steps=int(g('learning.lead_steps')), learning_smooth_steps=int(g('learning.smooth_steps')),
-            learning_max_current=float(g('learning.max_current')), precharge=bool(g('precharge')),
-            precharge_voltage_fraction=float(g('precharge_voltage_fraction')),
-            latch_confirm_steps=int(g('latch_confirm_steps')), start_enabled=bool(g('start_enabled')),
-            replan_deadband_rpm=float(g('plans.deadband_rpm')), replan_deadband_frac=float(g('plans.deadband_frac')),
-            plan_request_timeout=float(g('plans.request_timeout')), plan_retry_min=float(g('plans.retry_min')),
-            plan_retry_max=float(g('plans.retry_max')), prefetch_rpm=tuple(g('plans.prefetch_rpm')),
-            require_digest_match=bool(g('plans.require_digest_match')), max_speed_rpm=float(g('max_speed_rpm')))
+        g = declare_schema(self, SCHEMA)
+        self.suite = suite_of(g)
+        self.cfg = DriverConfig.from_params(g)
+        rate = g['control_rate_hz']
         self.rate = rate
-        self.plan_method = str(g('plan_method'))
-        self.wait_subs = int(g('wait_for_subscribers'))
-        self.gas_peak = float(g('exhaust_gas_force_peak'))
-        self.gas_decay = float(g('exhaust_gas_force_decay'))
-        self.decim = int(g('controller_state_decimation'))
-        names = [n for n in g('valve_names') if n]
+        self.plan_method = g['plan_method']
+        self.wait_subs = g['wait_for_subscribers']
+        self.gas_peak = g['exhaust_gas_force_peak']
+        self.gas_decay = g['exhaust_gas_force_decay']
+        self.decim = g['controller_state_decimation']
+        names = g['valve_names']
         self.core: DriverCore | None = None
         if names:
             self._make_core(names)
@@ -207,9 +116,9 @@ class DriverNode(Node):
         self.create_service(Trigger, 'reset_faults', self._on_reset)
         self.create_service(SetBool, 'enable', self._on_enable)
         self.planner = self.create_client(PlanTrajectory, 'plan_trajectory')
-        self.create_timer(float(g('plan_request_period')), self._plan_tick, clock=self.steady)
-        self.create_timer(float(g('stale_check_period')), self._stale_tick, clock=self.steady)
-        self.create_timer(float(g('diagnostics_period')), self._diag_tick, clock=self.steady)
+        self.create_timer(g['plan_request_period'], self._plan_tick, clock=self.steady)
+        self.create_timer(g['stale_check_period'], self._stale_tick, clock=self.steady)
+        self.create_timer(g['diagnostics_period'], self._diag_tick, clock=self.steady)
         self._planner_was_ready = None
         self.get_logger().info(f'driver up: {rate:g} Hz, model digest {self.suite.digest()}, '
                                f'learning {"on" if self.cfg.learning else "off"}'

@@ -35,10 +35,11 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .parameters import check_fields, default
 
 
 class Fault(enum.IntFlag):
@@ -62,25 +63,17 @@ def fault_names(bits: int) -> list[str]:
 
 @dataclass(frozen=True)
 class SupervisorParams:
-    overcurrent_a: float = 0.0            # A; 0 = the drive's current_limit (where the drive trips)
-    tracking_tol_m: float = 1.0e-3        # m of lift
-    tracking_debounce_steps: int = 3
-    hard_landing_velocity: float = 0.6    # m/s (a fault; the 0.3 m/s limit is reported per event)
-    landing_timeout_s: float = 1.0e-3     # s after the plan's end
-    sensor_nan_steps: int = 20            # 1 ms at 20 kHz: the observer predicts through shorter gaps
-    stale_timeout_s: float = 2.0          # s wall clock without an actuator state (a loaded host can stall ~1 s)
+    """Fault levels; defaults and ranges from parameters.SCHEMA (supervisor.*)."""
+    overcurrent_a: float = default('supervisor.overcurrent_a')     # A; 0 = the drive's current_limit (its trip)
+    tracking_tol_m: float = default('supervisor.tracking_tol_m')   # m of lift
+    tracking_debounce_steps: int = default('supervisor.tracking_debounce_steps')
+    hard_landing_velocity: float = default('supervisor.hard_landing_velocity')  # m/s (the 0.3 m/s limit is per event)
+    landing_timeout_s: float = default('supervisor.landing_timeout_s')   # s after the plan's end
+    sensor_nan_steps: int = default('supervisor.sensor_nan_steps')    # 1 ms at 20 kHz: the observer bridges shorter
+    stale_timeout_s: float = default('supervisor.stale_timeout_s')    # s wall clock (a loaded host can stall ~1 s)
 
     def __post_init__(self):
-        if not (isinstance(self.overcurrent_a, (int, float)) and math.isfinite(self.overcurrent_a)
-                and self.overcurrent_a >= 0):
-            raise ValueError(f'SupervisorParams.overcurrent_a must be finite and >= 0, got {self.overcurrent_a!r}')
-        for n in ('tracking_tol_m', 'hard_landing_velocity', 'landing_timeout_s', 'stale_timeout_s'):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f'SupervisorParams.{n} must be finite and > 0, got {v!r}')
-        for n in ('tracking_debounce_steps', 'sensor_nan_steps'):
-            if int(getattr(self, n)) < 1:
-                raise ValueError(f'SupervisorParams.{n} must be >= 1')
+        check_fields(self, 'supervisor')
 
 
 class Supervisor:

@@ -54,11 +54,12 @@ The first pending opening after (re)synchronisation lies at least
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .parameters import check_fields, default
 
 CYCLE_DEG = 720.0
 KINDS = ('intake', 'exhaust')
@@ -90,31 +91,21 @@ def cylinder_offsets(firing_order) -> dict[int, float]:
 
 @dataclass(frozen=True)
 class TimingParams:
-    firing_order: tuple = (1, 3, 4, 2)
-    exhaust_open_deg: float = 120.0     # cylinder-relative crank deg (see module doc)
-    exhaust_close_deg: float = 400.0
-    intake_open_deg: float = 330.0
-    intake_close_deg: float = 610.0
-    open_ref_fraction: float = 0.5      # lift fraction reached at open_deg
-    close_ref_fraction: float = 0.5     # lift fraction passed (falling) at close_deg
-    max_late_deg: float = 3.0           # an opening later than this is skipped
-    start_guard_deg: float = 180.0      # first opening after sync lies ≥ this far ahead
+    """Valve timing; defaults and ranges from parameters.SCHEMA (timing.*)."""
+    firing_order: tuple = default('timing.firing_order')
+    exhaust_open_deg: float = default('timing.exhaust_open_deg')     # cylinder-relative crank deg (module doc)
+    exhaust_close_deg: float = default('timing.exhaust_close_deg')
+    intake_open_deg: float = default('timing.intake_open_deg')
+    intake_close_deg: float = default('timing.intake_close_deg')
+    open_ref_fraction: float = default('timing.open_ref_fraction')   # lift fraction reached at open_deg
+    close_ref_fraction: float = default('timing.close_ref_fraction') # lift fraction passed (falling) at close_deg
+    max_late_deg: float = default('timing.max_late_deg')             # an opening later than this is skipped
+    start_guard_deg: float = default('timing.start_guard_deg')       # first opening after sync lies >= this ahead
     overrides: dict = field(default_factory=dict)  # valve name -> {open_deg, close_deg}
 
     def __post_init__(self):
-        object.__setattr__(self, 'firing_order', tuple(int(c) for c in self.firing_order))
+        check_fields(self, 'timing', TimingError, skip=('overrides',))
         cylinder_offsets(self.firing_order)
-        for n in ('exhaust_open_deg', 'exhaust_close_deg', 'intake_open_deg', 'intake_close_deg',
-                  'max_late_deg', 'start_guard_deg'):
-            v = getattr(self, n)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise TimingError(f'TimingParams.{n} must be a finite number, got {v!r}')
-        for n in ('open_ref_fraction', 'close_ref_fraction'):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and 0.05 <= v <= 0.95):
-                raise TimingError(f'TimingParams.{n} must lie in [0.05, 0.95], got {v!r}')
-        if self.max_late_deg < 0 or self.start_guard_deg < 0:
-            raise TimingError('TimingParams.max_late_deg and start_guard_deg must be >= 0')
         for name, o in self.overrides.items():
             if not isinstance(o, dict) or set(o) - {'open_deg', 'close_deg'}:
                 raise TimingError(f'timing override for {name!r} must be a mapping with open_deg/close_deg')
