@@ -73,7 +73,7 @@ def bench_node(sim_names, steps):
     ts = []
     try:
         node._make_core(list(sim.valve_names))
-        node.wait_subs = 0                      # no sim subscribes here: answer from the first state
+        node.lockstep.wait_for_subscribers = 0  # no sim subscribes here: answer from the first state
         for p in _plans():
             node.core.add_plan(p)
         sent = []

@@ -646,6 +646,16 @@ class DriverCore:
                 out.append('closed' if seated[i] else 'open' if at_stop[i] else 'stranded')
         return out
 
+    def health(self) -> tuple[str, str]:
+        """('OK' | 'WARN' | 'ERROR', message): faults, else whether openings are held for want of plans."""
+        sup = self.supervisor
+        if sup.faulted().any():
+            return 'ERROR', f'faults: {sup.summary()}'
+        rpm = self._engine.speed_rpm if self._engine else 0.0
+        if self.counters['no_covering_plan_steps'] and not any(self.store.can_open(k, rpm) for k in set(self.kinds)):
+            return 'WARN', 'no covering plan: valves held closed'
+        return 'OK', 'OK'
+
     def status(self) -> dict:
         sup = self.supervisor
         pos = self.positions()

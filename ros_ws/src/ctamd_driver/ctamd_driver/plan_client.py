@@ -1,0 +1,121 @@
+"""The driver's side of the planner protocol (no rclpy).
+
+Which plans to ask for and when is the core's ReplanPolicy (target speed,
+deadband, one request in flight per kind/direction, timeout, backoff,
+prefetch).  This client runs it against a planner that may be away:
+
+- ``tick(now, ready)`` (a wall-clock timer): applies an engine-speed command
+  that came before the valves were known, reports the planner coming and
+  going, and returns the requests to send now (none while it is away: the
+  driver keeps running on its cached plans, a plan for n rpm covering every
+  speed <= n, closings taking the fastest plan kept);
+- ``answered(request, answer, now)`` / ``failed(request, error, now)``: an
+  accepted plan goes to the core's store; a failed call, an error code, a
+  plan that does not validate or answers another kind/direction counts as an
+  error and backs the request off (the policy retries it);
+- when the planner is back, the backed-off and outstanding requests go out
+  again from the next tick (reconnect).
+
+``logger`` is anything with info/warning/error(text, **kw) (an rclpy logger;
+kw = throttle_duration_sec).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .plans import Plan, PlanError
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    valve_kind: str
+    direction: str
+    engine_speed_rpm: float
+    method: str = ''                 # '' = the planner's default
+    sample_rate_hz: float = 20000.0
+    gas_force_peak: float = 0.0      # N (exhaust opening only; 0 = none)
+    gas_force_decay: float = 0.0     # s
+
+
+@dataclass(frozen=True)
+class PlanAnswer:
+    """The planner's response in core terms (convert.plan_answer builds it from the message)."""
+    ok: bool                         # the planner reports success
+    code: int | None = None          # its result code (None: no response at all)
+    message: str = ''
+    from_cache: bool = False
+    plan: dict | None = None         # Plan.from_arrays keyword arguments (when ok)
+
+
+class PlanClient:
+    def __init__(self, logger, method: str = '', sample_rate_hz: float = 20000.0, gas_force_peak: float = 0.0,
+                 gas_force_decay: float = 0.0):
+        self.log = logger
+        self.method, self.sample_rate_hz = str(method), float(sample_rate_hz)
+        self.gas_force_peak, self.gas_force_decay = float(gas_force_peak), float(gas_force_decay)
+        self.core = None
+        self.planner_available: bool | None = None
+        self.stats = dict(plan_requests=0, plans_accepted=0, plan_errors=0)
+        self._pending_speed = None
+
+    def attach(self, core):
+        """The DriverCore whose plans this client fetches (once the valves are known)."""
+        self.core = core
+
+    def command_speed(self, rpm) -> bool:
+        """An engine-speed command: to the core, or kept for the first tick after attach (True)."""
+        if self.core is None:
+            self._pending_speed = rpm
+            return True
+        return self.core.set_speed_command(rpm)
+
+    def tick(self, now: float, ready: bool) -> list[PlanRequest]:
+        core = self.core
+        if core is None:
+            return []
+        if self._pending_speed is not None:
+            core.set_speed_command(self._pending_speed)
+            self._pending_speed = None
+        if ready != self.planner_available:
+            self.log.info('planner available' if ready else 'planner not available: keeping cached plans')
+            self.planner_available = ready
+        out = []
+        for kind, direction, rpm in core.plan_requests(now, ready):
+            gas = kind == 'exhaust' and direction == 'open' and self.gas_force_peak > 0
+            out.append(PlanRequest(kind, direction, float(rpm), self.method, self.sample_rate_hz,
+                                   self.gas_force_peak if gas else 0.0, self.gas_force_decay if gas else 0.0))
+            self.stats['plan_requests'] += 1
+        return out
+
+    def failed(self, req: PlanRequest, error: BaseException, now: float):
+        """The call itself failed (no answer)."""
+        self._error(req, now)
+        self.log.error(f'plan request {req.valve_kind}/{req.direction} @ {req.engine_speed_rpm:g} rpm failed: {error}')
+
+    def answered(self, req: PlanRequest, answer: PlanAnswer, now: float) -> Plan | None:
+        """The planner's answer to ``req``: the accepted plan, or None (counted, logged, backed off)."""
+        what = f'{req.valve_kind}/{req.direction} @ {req.engine_speed_rpm:g} rpm'
+        if not answer.ok:
+            self._error(req, now)
+            self.log.error(f'planner answered {what} with code {answer.code}: {answer.message}',
+                           throttle_duration_sec=5.0)
+            return None
+        try:
+            plan = Plan.from_arrays(**answer.plan)
+            if plan.key != (req.valve_kind, req.direction):
+                raise PlanError(f'asked for {req.valve_kind}/{req.direction}, got {plan.valve_kind}/{plan.direction}')
+            self.core.add_plan(plan)
+        except (PlanError, ValueError) as e:
+            self._error(req, now)
+            self.log.error(f'plan {what} rejected: {e}')
+            return None
+        self.core.policy.answered(req.valve_kind, req.direction, req.engine_speed_rpm, True, now)
+        self.stats['plans_accepted'] += 1
+        self.log.info(f'plan {req.valve_kind}/{req.direction} @ {plan.engine_speed_rpm:g} rpm accepted: 5-95 '
+                      f'{plan.t_5_95 * 1e3:.3f} ms, loss {plan.ohmic_loss:.3f} J'
+                      f'{" (cached)" if answer.from_cache else ""}')
+        return plan
+
+    def _error(self, req: PlanRequest, now: float):
+        self.stats['plan_errors'] += 1
+        self.core.policy.answered(req.valve_kind, req.direction, req.engine_speed_rpm, False, now)
