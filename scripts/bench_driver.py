@@ -5,9 +5,10 @@
 
 Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
-callback (ActuatorState message in → ActuatorCommand published) when rclpy
-and ctamd_interfaces are importable (source scripts/env.sh).  Plans are the
-planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
+callback (ActuatorState message in → ActuatorCommand published).  Run it
+after `source scripts/env.sh` (the core takes its constants from the built
+ctamd_interfaces).  Plans are the planner's Nelder–Mead plans at 6000 rpm
+(cached like the driver tests').
 """
 import argparse
 import os

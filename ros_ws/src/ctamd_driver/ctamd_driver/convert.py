@@ -11,7 +11,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import Header
 
-from ctamd_interfaces.msg import ActuatorCommand, ControllerState, EngineState, ValveEvent
+from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, ControllerState, EngineState, ValveEvent
 from ctamd_interfaces.srv import PlanTrajectory
 
 from .driver_core import EngineInput
@@ -52,7 +52,7 @@ def measurement(msg, n: int) -> SimpleNamespace:
                            theta_m=np.asarray(msg.theta_m, dtype=float), current=np.asarray(msg.current, dtype=float),
                            voltage=np.asarray(msg.voltage, dtype=float),
                            seated=np.asarray(msg.seated, dtype=bool), at_stop=np.asarray(msg.at_stop, dtype=bool),
-                           fault=_per_valve(msg.fault, n, int, 0),
+                           fault=_per_valve(msg.fault, n, int, ActuatorState.FAULT_NONE),
                            last_impact_velocity=_per_valve(msg.last_impact_velocity, n, float, np.nan),
                            impact_count=_per_valve(msg.impact_count, n, np.int64, 0))
 

@@ -43,7 +43,6 @@ from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
 from .supervisor import Supervisor, fault_names
 from .timing import EventScheduler, build_valve_timing, parse_valve_name
 
-MODE_LATCHED_CLOSED, MODE_OPENING, MODE_LATCHED_OPEN, MODE_CLOSING, MODE_FAULT, MODE_DISABLED = range(6)
 IDLE, PRECHARGE, TRACK, LANDING = range(4)
 
 
@@ -107,6 +106,10 @@ class _Reference:
 
 class DriverCore:
     def __init__(self, valve_names, suite: SuiteParams = SuiteParams(), config: DriverConfig = DriverConfig()):
+        # the generated messages' constants: the plant's "no fault" code and the controller modes
+        # (imported here, not with the module, so the module imports without a ROS environment)
+        from ctamd_interfaces.msg import ActuatorState, ControllerState
+        self._modes = ControllerState
         self.names = list(valve_names)
         self.n = n = len(self.names)
         self.kinds = [parse_valve_name(v)[1] for v in self.names]
@@ -160,6 +163,7 @@ class DriverCore:
         self._zeros = np.zeros(n)
         self._zeros_b = np.zeros(n, dtype=bool)
         self._zeros_i = np.zeros(n, dtype=int)
+        self._no_fault = np.full(n, ActuatorState.FAULT_NONE, dtype=int)
         self._nan = np.full(n, np.nan)
         self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool))
         self._kind_key = None
@@ -399,7 +403,7 @@ class DriverCore:
             self.counters['nan_states'] += 1
         seated = np.asarray(m.seated, dtype=bool)
         at_stop = np.asarray(m.at_stop, dtype=bool)
-        plant_fault = np.asarray(m.fault if getattr(m, 'fault', None) is not None else self._zeros_i, dtype=int)
+        plant_fault = np.asarray(m.fault if getattr(m, 'fault', None) is not None else self._no_fault, dtype=int)
         impacts = np.asarray(getattr(m, 'impact_count', self._zeros_i), dtype=np.int64)
         new_impact = self._zeros_b if self.prev_impacts is None else impacts > self.prev_impacts
         self.prev_impacts = impacts
@@ -616,11 +620,12 @@ class DriverCore:
             return {}
         r = self.fm.r
         transit, faulted = s['transit'], s['faulted']
-        mode = np.where(s['seated'], MODE_LATCHED_CLOSED, np.where(s['at_stop'], MODE_LATCHED_OPEN, MODE_FAULT))
-        mode = np.where(transit, np.where(self.opening, MODE_OPENING, MODE_CLOSING), mode)
-        mode = np.where(faulted & ~transit, MODE_FAULT, mode)
+        M = self._modes
+        mode = np.where(s['seated'], M.MODE_LATCHED_CLOSED, np.where(s['at_stop'], M.MODE_LATCHED_OPEN, M.MODE_FAULT))
+        mode = np.where(transit, np.where(self.opening, M.MODE_OPENING, M.MODE_CLOSING), mode)
+        mode = np.where(faulted & ~transit, M.MODE_FAULT, mode)
         if not self.enabled:
-            mode = np.where(~transit & ~faulted, MODE_DISABLED, mode)
+            mode = np.where(~transit & ~faulted, M.MODE_DISABLED, mode)
         return dict(step=s['step'], time=s['time'], reference_lift=s['reference_lift'],
                     feedback_lift=s['feedback_lift'], error_lift=s['reference_lift'] - s['feedback_lift'],
                     reference_velocity=r * s['reference_velocity'], feedback_velocity=r * s['feedback_velocity'],

@@ -78,6 +78,8 @@ class SupervisorParams:
 
 class Supervisor:
     def __init__(self, n_valves: int, params: SupervisorParams = SupervisorParams(), current_limit=100.0):
+        from ctamd_interfaces.msg import ActuatorState    # (here: the module imports without ROS)
+        self.no_plant_fault = ActuatorState.FAULT_NONE      # ActuatorState.fault of a valve without a plant fault
         self.n = int(n_valves)
         if params.overcurrent_a <= 0:
             params = dataclasses.replace(params, overcurrent_a=float(current_limit))
@@ -117,7 +119,7 @@ class Supervisor:
 
         current: measured A (NaN allowed where sensor_ok is False);
         tracking_error: m, finite; in_transit/sensor_ok: bool arrays;
-        plant_fault: int array (0 = none).
+        plant_fault: ActuatorState.FAULT_* code per valve.
         """
         p = self.params
         n_before = self._n_trips
@@ -131,7 +133,7 @@ class Supervisor:
             bad = self._nan_count >= p.sensor_nan_steps
             if bad.any():
                 self._trip(bad, Fault.SENSOR)
-        pf = plant_fault != 0
+        pf = plant_fault != self.no_plant_fault
         if pf.any():
             self._trip(pf, Fault.PLANT)
         bad = in_transit & (np.abs(tracking_error) > p.tracking_tol_m)

@@ -2,6 +2,8 @@
 import numpy as np
 import pytest
 
+from ctamd_interfaces.msg import ControllerState
+
 from ctamd_driver.driver_core import DriverConfig, DriverCore, EngineInput
 from ctamd_driver.plans import PlanError
 
@@ -90,7 +92,7 @@ def test_disable_stops_openings_enable_resumes(actuator):
     for k in range(800):
         v = core.step(M(k, p), EngineInput((k * 1.8) % 720, 6000.0, 0, k))
         assert np.all(v == 0.0)
-    assert core.controller_state()['mode'].tolist() == [5, 5]     # MODE_DISABLED
+    assert core.controller_state()['mode'].tolist() == [ControllerState.MODE_DISABLED] * 2
     core.set_enabled(True)
     started = False
     for k in range(800, 1600):
