@@ -99,8 +99,9 @@ class _Reference:
     ilc_du: np.ndarray | None = None
 
     def track_sample(self, i: int, smp: PlanSample):
+        _, theta_m, omega_m, _, lift, current, voltage = smp       # (unpacked: this runs per valve and step)
         self.theta[i], self.omega[i], self.current[i], self.voltage[i], self.lift[i] = (
-            smp.theta_m, smp.omega_m, smp.current, smp.voltage, smp.lift)
+            theta_m, omega_m, current, voltage, lift)
         self.feedback[i] = True
 
 
@@ -488,9 +489,10 @@ class DriverCore:
     def _supervise(self, s: _Sensed, est: _Estimate, ref: _Reference):
         """Per-step fault checks; transitions of newly faulted valves are aborted (a safe close
         survives only faults that still allow actuation).  Returns (faulted, may_actuate)."""
-        sup, phase = self.supervisor, self.phase
-        transit_idx = np.flatnonzero(phase != IDLE)
-        err = np.where(ref.feedback, ref.lift - est.lift, 0.0) if transit_idx.size else self._zeros
+        sup = self.supervisor
+        transit = self.phase != IDLE
+        any_transit = bool(transit.any())
+        err = np.where(ref.feedback, ref.lift - est.lift, 0.0) if any_transit else self._zeros
         was = sup.faulted()
         if sup.check_step(s.current, ref.track, err, s.sensor_ok, s.plant_fault) or sup.global_faults:
             faulted = sup.faulted()
@@ -503,8 +505,8 @@ class DriverCore:
             for i in np.flatnonzero(newly).tolist():
                 self.log.append(f'{self.names[i]}: fault '
                                 f'{fault_names(int(sup.faults[i]) | sup.global_faults)} -> de-energised')
-        if faulted.any() and transit_idx.size:
-            for i in transit_idx.tolist():
+        if any_transit and faulted.any():
+            for i in np.flatnonzero(transit).tolist():
                 if not faulted[i] or (self.safe_close[i] and may[i] and not newly[i]):
                     continue
                 self._finish(i, s.t, False, est.omega[i] * self.fm.r, note='aborted: ' + sup.summary())

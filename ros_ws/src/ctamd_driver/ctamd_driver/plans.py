@@ -71,8 +71,9 @@ class Plan:
     ohmic_loss: float = float('nan')        # J, plan metric (recomputed if NaN)
     t_5_95: float = float('nan')            # s
     landing_velocity: float = float('nan')  # m/s
-    # filled by resample(): rows at the control step, columns = CHANNELS
+    # filled by resample(): rows at the control step, columns = CHANNELS, and the same rows as PlanSamples
     table: np.ndarray | None = field(default=None, repr=False)
+    samples: tuple = field(default=(), repr=False)
     dt: float = float('nan')
     lead_open: float = float('nan')   # s from contact to the reference lift (set by store)
     lead_close: float = float('nan')
@@ -124,8 +125,7 @@ class Plan:
 
     def sample(self, j: int) -> PlanSample:
         """The plan at control step j; before the start the first sample, after the end the last."""
-        j = min(max(int(j), 0), self.table.shape[0] - 1)
-        return PlanSample(float(self.time[0]) + j * self.dt, *self.table[j].tolist())
+        return self.samples[min(max(j, 0), len(self.samples) - 1)]
 
     def resample(self, dt: float):
         """Tabulate the channels at t = j·dt, j = 0..ceil(duration/dt) (linear interpolation)."""
@@ -134,6 +134,7 @@ class Plan:
         cols = [np.interp(t, self.time, getattr(self, c)) for c in CHANNELS]
         self.table = np.stack(cols, axis=1)
         self.dt = float(dt)
+        self.samples = tuple(PlanSample(float(tj), *row) for tj, row in zip(t, self.table.tolist()))
         return self
 
 
