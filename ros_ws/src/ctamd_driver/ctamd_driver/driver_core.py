@@ -8,8 +8,9 @@ tests use the same API::
     core.set_speed_command(rpm)               # engine-speed command (validated)
     v = core.step(measurement, engine)        # -> voltage per valve, same order
     core.pop_events()                         # finished transitions (EventMetrics)
-    core.state                                # ControllerState-like arrays of the last step
+    core.controller_state()                   # ControllerState fields of the last step
     core.plan_requests(now, available)        # (kind, direction, rpm) to ask the planner for
+    core.health(), core.status()              # for /diagnostics
 
 ``measurement`` is anything with the ActuatorState fields as attributes
 (step, time, theta_m, current, lift, voltage, seated, at_stop, fault,
