@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,6 +39,18 @@ class PlanError(ValueError):
 
 
 CHANNELS = ('theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')
+COLUMN = {c: k for k, c in enumerate(CHANNELS)}      # a channel's column in Plan.table
+
+
+class PlanSample(NamedTuple):
+    """One plan sample at the control step (like JTC's sampled trajectory point)."""
+    time: float       # s from the plan's start
+    theta_m: float    # rad
+    omega_m: float    # rad/s
+    alpha_m: float    # rad/s²
+    lift: float       # m
+    current: float    # A
+    voltage: float    # V
 
 
 @dataclass
@@ -58,8 +71,9 @@ class Plan:
     ohmic_loss: float = float('nan')        # J, plan metric (recomputed if NaN)
     t_5_95: float = float('nan')            # s
     landing_velocity: float = float('nan')  # m/s
-    # filled by resample(): rows at the control step, columns = CHANNELS
+    # filled by resample(): rows at the control step, columns = CHANNELS, and the same rows as PlanSamples
     table: np.ndarray | None = field(default=None, repr=False)
+    samples: tuple = field(default=(), repr=False)
     dt: float = float('nan')
     lead_open: float = float('nan')   # s from contact to the reference lift (set by store)
     lead_close: float = float('nan')
@@ -100,6 +114,19 @@ class Plan:
         y0, y1 = self.lift[i - 1], self.lift[i]
         return float(self.time[i - 1] + (level - y0) * (self.time[i] - self.time[i - 1]) / (y1 - y0))
 
+    @property
+    def n_samples(self) -> int:
+        """Rows of the resampled table (one per control step)."""
+        return self.table.shape[0]
+
+    def column(self, channel: str) -> np.ndarray:
+        """One channel of the resampled table, per control step."""
+        return self.table[:, COLUMN[channel]]
+
+    def sample(self, j: int) -> PlanSample:
+        """The plan at control step j; before the start the first sample, after the end the last."""
+        return self.samples[min(max(j, 0), len(self.samples) - 1)]
+
     def resample(self, dt: float):
         """Tabulate the channels at t = j·dt, j = 0..ceil(duration/dt) (linear interpolation)."""
         n = int(math.floor(self.duration / dt + 1e-9)) + 1
@@ -107,6 +134,7 @@ class Plan:
         cols = [np.interp(t, self.time, getattr(self, c)) for c in CHANNELS]
         self.table = np.stack(cols, axis=1)
         self.dt = float(dt)
+        self.samples = tuple(PlanSample(float(tj), *row) for tj, row in zip(t, self.table.tolist()))
         return self
 
 
@@ -184,7 +212,7 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
 
 def planned_external_torque(table: np.ndarray, p: ActuatorParams) -> np.ndarray | None:
     """J·α − T_c − k_f·I of a plan's own table rows; None below 1 % of Kc (a plan without one)."""
-    th, alpha, cur = table[:, 0], table[:, 2], table[:, 4]
+    th, alpha, cur = (table[:, COLUMN[c]] for c in ('theta_m', 'alpha_m', 'current'))
     ext = p.J_eq * alpha - cogging_torque(p, th) - torque_factor(p, th) * cur
     return ext if np.max(np.abs(ext)) > 1e-2 * p.Kc else None
 
