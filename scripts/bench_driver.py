@@ -11,28 +11,20 @@ planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
 """
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('ctamd_model', 'ctamd_sim', 'ctamd_planner', 'ctamd_driver'):
-    sys.path.append(str(ROOT / 'ros_ws' / 'src' / pkg))
-sys.path.append(str(ROOT / 'ros_ws' / 'src' / 'ctamd_driver' / 'test'))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def _plans():
-    """Real planner plans at 6000 rpm (solved once, cached like the tests do)."""
-    from conftest import solve_plan
+    """Real planner plans at 6000 rpm (solved once, in the tests' plan cache)."""
+    from ctamd_driver.plans import Plan
     from ctamd_model import SuiteParams
-    from conftest import cache_root
-    cache = str(cache_root() / 'plans')
+    from ctamd_testing.plans import plans_dir, solved_plan
     out = []
     for d in ('open', 'close'):
         for k in ('intake', 'exhaust'):
-            p = solve_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=cache)
+            p = Plan.from_arrays(**solved_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=plans_dir()))
             p.valve_kind = k
             out.append(p)
     return out
@@ -63,8 +55,9 @@ def bench_node(sim_names, steps):
     import rclpy
     from ctamd_interfaces.msg import ActuatorState, EngineState
     from ctamd_sim.engine_sim import EngineSim
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', '199')
+    from ctamd_testing.domain import free_domain
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(free_domain()))
     rclpy.init()
     from ctamd_driver.driver_node import DriverNode
     node = DriverNode()

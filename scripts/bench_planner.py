@@ -33,17 +33,10 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-for pkg in ('ctamd_planner', 'ctamd_model'):
-    p = str(REPO / 'ros_ws' / 'src' / pkg)
-    if p not in sys.path:
-        sys.path.append(p)
-
-
-from ctamd_model import SuiteParams  # noqa: E402
-from ctamd_planner.cache import PlanCache  # noqa: E402
-from ctamd_planner.errors import PlannerError  # noqa: E402
-from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig  # noqa: E402
+from ctamd_model import SuiteParams
+from ctamd_planner.cache import PlanCache
+from ctamd_planner.errors import PlannerError
+from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig
 
 
 def pct(values, q):
@@ -133,42 +126,38 @@ def print_table(rows, direction, budget, gas_force=0.0):
 
 # -- latency between two processes ------------------------------------------------------------
 def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, model_file, log=print):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from ctamd_interfaces.srv import PlanTrajectory
-    sys.path.append(str(REPO / 'tests' / 'sim'))     # the suite's process helpers
-    import nodeproc as h
-    exe = REPO / 'ros_ws' / 'install' / 'ctamd_planner' / 'lib' / 'ctamd_planner' / 'planner_node'
-    if not exe.is_file():
-        raise SystemExit(f'{exe} is not built: bash scripts/setup.sh')
-    domain = h.unique_domain_id()
+    from ctamd_testing.domain import free_domain
+    from ctamd_testing.process import NodeProcess, executable_path, ros_env
+    from ctamd_testing.ros import RosHarness
+    try:
+        exe = executable_path('ctamd_planner', 'planner_node')
+    except FileNotFoundError as e:
+        raise SystemExit(f'{e}: bash scripts/setup.sh')
+    domain = free_domain()
     args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=false', '-p', f'max_evaluations:={budget}',
             '-p', 'speed_grid_rpm:=[' + ','.join(f'{g:.1f}' for g in grid) + ']']
     if model_file:
         args += ['-p', f'model_file:={model_file}']
     logf = Path(cache_dir) / 'planner_node.log'
-    proc = h.NodeProcess([str(exe)], h.ros_env(domain), logf, ros_args=args)
+    proc = NodeProcess([str(exe)], ros_env(domain), logf, ros_args=args)
     proc.start()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('bench_planner_client', context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    ros = RosHarness('bench_planner_client', domain)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
-    cli = node.create_client(PlanTrajectory, 'plan_trajectory', qos_profile=qos)
+    cli = ros.client(PlanTrajectory, 'plan_trajectory', qos)
     out = {'cached': [], 'uncached': [], 'errors': []}
     try:
-        if not h.spin_until(ex, cli.service_is_ready, 30.0, 0.1):
+        if not ros.wait_for_service(cli, 30.0):
             raise SystemExit(f'planner_node did not come up; log {logf}')
 
         def call(rpm, d, timeout=900.0):
             r = PlanTrajectory.Request()
             r.engine_speed_rpm, r.valve_kind, r.direction = float(rpm), 'intake', d
             t0 = time.perf_counter()
-            f = cli.call_async(r)
-            h.spin_until(ex, f.done, timeout, 0.01)
+            f = ros.send(cli, r)
+            ros.spin_until(f.done, timeout, 0.01)
             dt = time.perf_counter() - t0
             res = f.result() if f.done() else None
             return dt, res
@@ -193,9 +182,7 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
                 out['uncached'].append(dt)
                 log(f'[bench] uncached {rpm:g} rpm: {dt:.2f} s')
     finally:
-        ex.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        ros.close()
         rc = proc.stop()
         out['node_exit'] = rc
     return out

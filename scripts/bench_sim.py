@@ -29,14 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-for pkg in ('ctamd_sim', 'ctamd_model'):
-    p = str(REPO / 'ros_ws' / 'src' / pkg)
-    if p not in sys.path:
-        sys.path.append(p)
-sys.path.append(str(REPO / 'tests' / 'sim'))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def moving_profile(sim, k):
@@ -84,18 +77,18 @@ def bench_inproc(n_steps, repeats, cfg):
 
 
 def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
-    import rclpy
     import yaml
-    from nodeproc import NodeProcess, node_command, ros_env, unique_domain_id
     from ctamd_interfaces.msg import ActuatorCommand, ActuatorState
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from ctamd_sim.sim_node import LOCKSTEP_QOS
+    from ctamd_testing.domain import free_domain, release
+    from ctamd_testing.process import NodeProcess, node_command, ros_env
+    from ctamd_testing.ros import RosHarness
 
     results = []
     for rep in range(repeats):
-        domain = unique_domain_id()
+        domain = free_domain()
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         params = {'substeps': substeps, 'watchdog_timeout': 30.0, 'backend': backend}
         if lean:
@@ -108,16 +101,13 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
         pf.write_text(yaml.safe_dump({'sim_node': {'ros__parameters': params}}))
         proc = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), ros_env(domain),
                            tmp / 'sim.log', ['--params-file', str(pf)]).start()
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain)
         # a lean stand-in driver: no parameter / type-description services in its wait set
-        node = rclpy.create_node('bench_driver', context=ctx, start_parameter_services=False,
-                                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+        ros = RosHarness('bench_driver', domain, start_parameter_services=False,
+                         parameter_overrides=[Parameter('start_type_description_service', value=False)])
+        ex = ros.executor
         cmd = ActuatorCommand()
         cmd.voltage = [0.0] * n_valves
-        pub = node.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
+        pub = ros.publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
         last = [-1]
 
         def on_state(msg):
@@ -125,7 +115,7 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
             pub.publish(cmd)
             last[0] = msg.step
 
-        node.create_subscription(ActuatorState, 'actuator/state', on_state, LOCKSTEP_QOS)
+        ros.subscribe(ActuatorState, 'actuator/state', on_state, LOCKSTEP_QOS)
         try:
             deadline = time.monotonic() + 90
             while last[0] < 200 and time.monotonic() < deadline and proc.alive():
@@ -146,10 +136,9 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
                                 sim_cpu_us_per_step=(sim_cpu1 - sim_cpu0) / steps * 1e6,
                                 driver_cpu_us_per_step=(c1 - c0) / steps * 1e6))
         finally:
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+            ros.close()
             proc.stop()
+            release(domain)
     return results
 
 

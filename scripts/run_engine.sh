@@ -11,8 +11,10 @@ bash scripts/setup.sh
 # shellcheck disable=SC1091
 source scripts/env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-# A domain of our own unless the caller chose one (two runs in one domain cross-talk).
+# A domain of our own unless the caller chose one (two runs in one domain cross-talk):
+# a free one (no bound Fast DDS port, no live lease), leased to this PID, which exec keeps.
 if [ -z "${CTAMD_KEEP_DOMAIN:-}" ]; then
-  export ROS_DOMAIN_ID=$(( 1 + $$ % 101 ))   # 0-101 are safe on Linux
+  ROS_DOMAIN_ID="$(python -m ctamd_testing.domain --owner $$)"
+  export ROS_DOMAIN_ID
 fi
 exec ros_ws/install/ctamd_bringup/lib/ctamd_bringup/engine "$@"

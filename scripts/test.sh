@@ -2,8 +2,9 @@
 # scripts/test.sh — THE test command of the CTAMD suite:   bash scripts/test.sh
 #
 # Runs scripts/setup.sh (fast when nothing changed), sources scripts/env.sh,
-# gives the run its own ROS_DOMAIN_ID (a free one in 1..101 unless
-# ROS_DOMAIN_ID is already set), keeps DDS discovery on this machine, then runs
+# gives the run its own ROS_DOMAIN_ID (a free one in 1..101 from
+# ctamd_testing.domain unless ROS_DOMAIN_ID is already set), keeps DDS
+# discovery on this machine, then runs
 # pytest over tests/ and ros_ws/src/*/test.
 #
 #   bash scripts/test.sh                      everything
@@ -29,27 +30,12 @@ USER_DOMAIN="${ROS_DOMAIN_ID:-}"
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
 
-# domain_busy D — true if a UDP socket is bound in Fast DDS's port range for
-# domain D (7400 + 250*D ... +249), i.e. some participant already lives there.
-domain_busy() {
-  local lo=$((7400 + 250 * $1)) hi=$((7400 + 250 * $1 + 249))
-  awk -v lo="$lo" -v hi="$hi" '
-    function hex(s,   i, v) { v = 0; s = toupper(s)
-      for (i = 1; i <= length(s); i++) v = v * 16 + index("0123456789ABCDEF", substr(s, i, 1)) - 1
-      return v }
-    FNR > 1 { n = split($2, a, ":"); p = hex(a[n]); if (p >= lo && p <= hi) { found = 1; exit } }
-    END { exit !found }' /proc/net/udp /proc/net/udp6 2>/dev/null
-}
-
 if [ -n "$USER_DOMAIN" ]; then
   export ROS_DOMAIN_ID="$USER_DOMAIN"
 else
-  start=$(( ($$ + RANDOM) % 101 ))
-  for i in $(seq 0 100); do
-    d=$(( (start + i * 37) % 101 + 1 ))
-    if ! domain_busy "$d"; then break; fi
-  done
-  export ROS_DOMAIN_ID="$d"
+  # a free domain (no bound Fast DDS port, no live lease), leased to this shell
+  ROS_DOMAIN_ID="$(python -m ctamd_testing.domain --owner $$)"
+  export ROS_DOMAIN_ID
 fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1

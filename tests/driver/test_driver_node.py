@@ -16,21 +16,15 @@ an on-disk cache kept between runs, so a warm run needs no solve).
 """
 from __future__ import annotations
 
-import os
-import time
-from pathlib import Path
-
 import pytest
 
-from conftest import executable, ros_args
+from conftest import Observer, executable, have_plans, planner_cache, ros_args
 
 VALVES = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_a', 'cyl3_exhaust_a']
 PROFILE = [(1500.0, 2), (6000.0, 3), (3000.0, 2)]          # (rpm, engine cycles at that speed)
 SIM_CFG = {'valves.names': VALVES, 'crank.initial_speed_rpm': 1500.0, 'crank.rate_limit': 200000.0,
            'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False}
-_CACHE = Path(os.environ.get('CTAMD_DRIVER_TEST_CACHE') or Path(
-    os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'ctamd_driver_tests')
-PLANNER_CACHE = _CACHE / 'planner_node'  # the planner node's own cache (keyed by model digest + planner version)
+PLANNER_CACHE = planner_cache('driver_node')  # the planner node's own cache (keyed by model digest + planner version)
 
 
 def _sim_argv(tmp):
@@ -47,88 +41,8 @@ def _planner_argv():
     exe = executable('ctamd_planner', 'planner_node')
     if not exe:
         pytest.skip('ctamd_planner planner_node is not installed')
-    PLANNER_CACHE.mkdir(parents=True, exist_ok=True)
     return [exe, '--ros-args', '-r', '__node:=planner',
             *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
-
-
-class Observer:
-    """The test's own ROS node: speed commands out; events, diagnostics, states in."""
-
-    def __init__(self):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from ctamd_interfaces.msg import EngineCommand, EngineState, ValveEvent
-        from std_srvs.srv import SetBool, Trigger
-        rclpy.init()
-        self.rclpy = rclpy
-        self.node = rclpy.create_node('driver_node_test')
-        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
-                         durability=DurabilityPolicy.VOLATILE)
-        self.EngineCommand = EngineCommand
-        self.pub = self.node.create_publisher(EngineCommand, 'engine/command', 10)
-        self.events, self.diag, self.sim_diag = [], {}, {}
-        self.engine = None
-        self.node.create_subscription(ValveEvent, 'valve_events', self.events.append, 200)
-        self.node.create_subscription(EngineState, 'engine/state', self._on_engine, qos)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.reset = self.node.create_client(Trigger, 'reset_faults')
-        self.enable = self.node.create_client(SetBool, 'enable')
-        self.Trigger, self.SetBool = Trigger, SetBool
-
-    def _on_engine(self, m):
-        self.engine = m
-
-    def _on_diag(self, m):
-        for st in m.status:
-            d = {kv.key: kv.value for kv in st.values}
-            d['_level'], d['_message'] = st.level, st.message
-            if 'valve driver' in st.name:
-                self.diag = d
-            elif 'ctamd_sim' in st.name:
-                self.sim_diag = d
-
-    def spin(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.rclpy.spin_once(self.node, timeout_sec=0.02)
-
-    def command(self, rpm):
-        self.pub.publish(self.EngineCommand(speed_rpm=float(rpm)))
-
-    def wait(self, cond, timeout, what, poll=0.1, procs=()):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.spin(poll)
-            if cond():
-                return
-            for p in procs:
-                assert p.alive(), f'{p.name} died:\n{p.log()[-3000:]}'
-        raise AssertionError(f'timed out after {timeout} s waiting for {what}; diag {self.diag}')
-
-    def call(self, client, req, timeout=10.0):
-        assert client.wait_for_service(timeout_sec=timeout), 'service not available'
-        fut = client.call_async(req)
-        end = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < end:
-            self.rclpy.spin_once(self.node, timeout_sec=0.02)
-        assert fut.done(), 'service call timed out'
-        return fut.result()
-
-    def close(self):
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
-
-
-def _have_plans(diag, rpm):
-    """The driver holds plans made for (about) this speed for both kinds and directions."""
-    try:
-        plans = eval(diag.get('plans', '{}'), {})        # str(dict) written by the driver
-    except Exception:
-        return False
-    return all(any(abs(s - rpm) <= 50.0 for s in plans.get(f'{k}/{d}', [])) for k in ('intake', 'exhaust')
-               for d in ('open', 'close'))
 
 
 @pytest.mark.timeout(1200)
@@ -145,11 +59,10 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
                                   *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
                                              'plans.request_timeout': 120.0, 'diagnostics_period': 0.5,
                                              'supervisor.stale_timeout_s': 8.0})])
-        obs.spin(1.0)
         # plans first (the planner may have to solve them): the sim starts once the driver holds
         # covering plans for the whole profile, so no simulated time is spent waiting on the planner
-        obs.wait(lambda: (obs.command(PROFILE[0][0]) or True) and _have_plans(obs.diag, 6000.0)
-                 and _have_plans(obs.diag, 1500.0), 900, 'plans for 1500 and 6000 rpm', poll=0.5,
+        obs.wait(lambda: (obs.command(PROFILE[0][0]) or True) and have_plans(obs.diag, 6000.0)
+                 and have_plans(obs.diag, 1500.0), 900, 'plans for 1500 and 6000 rpm', poll=0.5,
                  procs=(planner, driver))
         sim = procs('sim', sim_argv)
         allp = (planner, driver, sim)
@@ -172,18 +85,18 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
         # the planner comes back: the driver reconnects and gets its 3000 rpm plan
         planner2 = procs('planner2', pl_argv)
         allp = (planner2, driver, sim)
-        obs.wait(lambda: _have_plans(obs.diag, 3000.0), 600, 'the 3000 rpm plans after the planner came back',
+        obs.wait(lambda: have_plans(obs.diag, 3000.0), 600, 'the 3000 rpm plans after the planner came back',
                  poll=0.5, procs=allp)
         c0 = obs.engine.cycle
         obs.wait(lambda: obs.engine.cycle >= c0 + 2, 300, '2 more cycles at 3000 rpm', procs=allp)
-        obs.spin(1.0)
         # services and a bad command
         r = obs.call(obs.reset, obs.Trigger.Request())
         assert r.success and 'no faults' in r.message
         r = obs.call(obs.enable, obs.SetBool.Request(data=True))
         assert r.success
         obs.command(float('nan'))
-        obs.spin(1.5)
+        obs.wait(lambda: obs.diag.get('core.rejected_speed_commands') == '1', 10, 'the bad command counted',
+                 procs=allp)
         diag = dict(obs.diag)
     finally:
         try:

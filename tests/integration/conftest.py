@@ -1,13 +1,9 @@
 """Whole-suite runs through the bringup's own supervisor (the main job's code path).
 
 Each test run gets its own ROS_DOMAIN_ID and discovery confined to localhost.
-Plans are cached per pytest session in one folder (CTAMD_TEST_PLAN_CACHE
-overrides it), so the speed grid is solved once.
+The planner's plans are kept in one folder between runs
+(ctamd_testing.plans.planner_cache), so the speed grid is solved once.
 """
-import os
-import sys
-from pathlib import Path
-
 import pytest
 import yaml
 
@@ -15,23 +11,24 @@ pytest.importorskip('rclpy')
 pytest.importorskip('ctamd_interfaces.msg')
 
 from ctamd_bringup.suite import default_params_file  # noqa: E402
-
-sys.path.append(str(Path(__file__).resolve().parents[1] / 'sim'))   # the suite's process helpers
-from nodeproc import unique_domain_id  # noqa: E402
+from ctamd_testing.domain import free_domain, release  # noqa: E402
+from ctamd_testing.plans import planner_cache  # noqa: E402
 
 GRID = [1500.0, 3000.0, 6000.0]
 
 
 @pytest.fixture(autouse=True)
 def ros_domain(monkeypatch):
+    d = free_domain()
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(unique_domain_id()))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
+    yield d
+    release(d)
 
 
 @pytest.fixture(scope='session')
-def plan_cache(tmp_path_factory):
-    env = os.environ.get('CTAMD_TEST_PLAN_CACHE')
-    return Path(env) if env else tmp_path_factory.mktemp('plan_cache')
+def plan_cache():
+    return planner_cache('integration')
 
 
 @pytest.fixture(scope='session')

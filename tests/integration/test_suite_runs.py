@@ -13,6 +13,7 @@ import pytest
 
 from ctamd_bringup.analysis import load_run, match_events, recompute_events
 from ctamd_bringup.engine import run_once
+from ctamd_testing.process import final_counters
 
 PROFILE = '1500:0.09,3000:0.06,6000:0.09'
 
@@ -100,21 +101,16 @@ def test_the_bag_opens_in_a_fresh_process_with_only_its_own_definitions(sweep):
     # A bag may hold one message more than its publisher counted: Ctrl-C can
     # land between a publish and its count (never the other way round).
     logs = bag.parent / 'logs'
-    sim = _final_counters(logs / 'sim.log', 'sim_node')
-    drv = _final_counters(logs / 'driver.log', 'driver_node')
+    sim = final_counters((logs / 'sim.log').read_text(), 'sim_node')
+    drv = final_counters((logs / 'driver.log').read_text(), 'driver_node')
     for topic, sent in (('/actuator/state', sim['states_published']), ('/engine/state', sim['states_published']),
                         ('/actuator/command', drv['commands_published']), ('/valve_events', drv['events'])):
         assert got[topic][0] - sent in (0, 1), (topic, got[topic][0], sent)
 
 
-def _final_counters(log: Path, node: str) -> dict:
-    """The counters a node prints when it stops: '[node] final: k=v k=v ...'."""
-    line = [ln for ln in log.read_text().splitlines() if f'[{node}] final:' in ln][-1]
-    pairs = (kv.split('=', 1) for kv in line.split('final:')[1].split() if '=' in kv)
-    return {k: int(v) for k, v in pairs if v.isdigit()}
-
-
-def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp_path, engine_yaml):
+def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp_path, engine_yaml, ros_domain):
+    from ctamd_interfaces.msg import ValveEvent
+    from ctamd_testing.ros import RosHarness
     exe = Path(os.environ.get('CTAMD_ROOT', Path(__file__).resolve().parents[2])) / \
         'ros_ws/install/ctamd_bringup/lib/ctamd_bringup/engine'
     out = tmp_path / 'run'
@@ -122,6 +118,8 @@ def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pids, lines = [], []
     t_end = time.monotonic() + 600
+    ros = RosHarness('ctrl_c_test', ros_domain)
+    events = ros.collect(ValveEvent, 'valve_events', 100)
     for line in p.stdout:
         lines.append(line)
         m = re.search(r'started (\w+) \(pid (\d+)\)', line)
@@ -130,7 +128,10 @@ def test_ctrl_c_on_the_main_job_leaves_a_readable_bag_and_no_stray_processes(tmp
             if m.group(1) == 'speed_profile':
                 break
         assert time.monotonic() < t_end, ''.join(lines)
-    time.sleep(6.0)                       # the engine is running
+    try:                                  # the engine is running: valves move
+        assert ros.spin_until(lambda: events, 300.0), ''.join(lines)
+    finally:
+        ros.close()
     p.send_signal(signal.SIGINT)
     rest, _ = p.communicate(timeout=120)
     assert p.returncode == 130, ''.join(lines) + rest

@@ -13,13 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-from nodeproc import NodeProcess, node_command, ros_env, spin_until
+from ctamd_testing.process import NodeProcess, node_command, ros_env
 
 pytest.importorskip('rclpy')
 pytest.importorskip('ctamd_interfaces.msg')
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ctamd_testing.ros import RosHarness, spin_until  # noqa: E402
 
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState  # noqa: E402
 from ctamd_interfaces.srv import SetFault  # noqa: E402
@@ -75,9 +74,8 @@ class Driver:
     """The in-test stand-in for the driver: answers each state k with profile(k)."""
 
     def __init__(self, ctx, profile, n_steps, answer=True):
-        self.node = rclpy.create_node('test_driver', context=ctx)
-        self.ex = SingleThreadedExecutor(context=ctx)
-        self.ex.add_node(self.node)
+        self.ros = RosHarness('test_driver', context=ctx)
+        self.node, self.ex = self.ros.node, self.ros.executor
         self.profile = profile
         self.n_steps = n_steps
         self.answer = answer
@@ -86,13 +84,13 @@ class Driver:
         self.clocks: list[int] = []
         self.engine: dict[int, EngineState] = {}
         self.diags: list[DiagnosticArray] = []
-        self.pub = self.node.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
-        self.pub_engine = self.node.create_publisher(EngineCommand, 'engine/command', LOCKSTEP_QOS)
-        self.node.create_subscription(ActuatorState, 'actuator/state', self.on_state, LOCKSTEP_QOS)
-        self.node.create_subscription(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
-        self.node.create_subscription(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.fault_client = self.node.create_client(SetFault, 'set_fault')
+        self.pub = self.ros.publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
+        self.pub_engine = self.ros.publisher(EngineCommand, 'engine/command', LOCKSTEP_QOS)
+        self.ros.subscribe(ActuatorState, 'actuator/state', self.on_state, LOCKSTEP_QOS)
+        self.ros.subscribe(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
+        self.ros.subscribe(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)
+        self.ros.subscribe(DiagnosticArray, '/diagnostics', self.diags.append, 10)
+        self.fault_client = self.ros.client(SetFault, 'set_fault')
         self.cmd = ActuatorCommand()
 
     def on_state(self, msg):
@@ -121,14 +119,10 @@ class Driver:
         return {kv.key: kv.value for kv in self.diags[-1].status[0].values}
 
     def call_fault(self, name, code, timeout=20.0):
-        assert self.fault_client.wait_for_service(timeout_sec=timeout)
-        fut = self.fault_client.call_async(SetFault.Request(valve_name=name, fault=code))
-        assert spin_until(self.ex, fut.done, timeout)
-        return fut.result()
+        return self.ros.call(self.fault_client, SetFault.Request(valve_name=name, fault=code), timeout)
 
     def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
+        self.ros.close()
 
 
 def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rclpy_context):
@@ -141,7 +135,9 @@ def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rc
     try:
         ok = spin_until(drv.ex, lambda: N in drv.states or not sim.alive(), STARTUP_TIMEOUT + 60)
         assert ok and sim.alive(), sim.log()[-3000:]
-        spin_until(drv.ex, lambda: False, 0.3)      # let trailing messages arrive
+        # the last step's engine/state and /clock may arrive after its actuator/state
+        t_n = drv.states[N].header.stamp.sec * 1_000_000_000 + drv.states[N].header.stamp.nanosec
+        spin_until(drv.ex, lambda: N in drv.engine and bool(drv.clocks) and drv.clocks[-1] >= t_n, 5.0)
     finally:
         drv.close()
         rc = sim.stop()

@@ -15,6 +15,7 @@
   <exec_depend>ctamd_planner</exec_depend>
   <exec_depend>ctamd_sim</exec_depend>
   <exec_depend>ctamd_driver</exec_depend>
+  <exec_depend>ctamd_testing</exec_depend>   <!-- the process code of the supervisor -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

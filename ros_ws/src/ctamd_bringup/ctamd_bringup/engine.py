@@ -17,10 +17,11 @@ from datetime import datetime
 from pathlib import Path
 
 from ctamd_model import TOPOLOGIES
+from ctamd_testing.process import ros_env
 
 from .profile import ProfileError, SpeedProfile
 from .suite import METHODS, default_params_file, stop_order, suite_nodes, write_run_params
-from .supervisor import Supervisor, ros_environment
+from .supervisor import Supervisor
 
 DEFAULT_PROFILE = '1500:0.16,3000:0.08,6000~0.1,6000:0.1'
 
@@ -45,7 +46,7 @@ def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, 
                                   initial_rpm=SpeedProfile.load(profile).speed(0.0))
     bag = run_dir / 'bag'
     nodes = suite_nodes(profile=profile, bag_path=bag)
-    sup = Supervisor(nodes, run_params, log_dir=run_dir / 'logs', env=ros_environment(), echo=echo)
+    sup = Supervisor(nodes, run_params, log_dir=run_dir / 'logs', env=ros_env(), echo=echo)
     outcome = 'interrupted'
     t0 = time.monotonic()
     try:

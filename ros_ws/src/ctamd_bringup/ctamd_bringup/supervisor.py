@@ -9,46 +9,19 @@ required).  No rclpy here: it supervises processes, not ROS entities.
 """
 from __future__ import annotations
 
-import os
-import re
-import signal
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ctamd_testing.process import NodeProcess, executable_path, ros_env
+
 from .suite import NodeSpec
-
-
-def executable_path(package: str, executable: str) -> Path:
-    """Where ``ros2 run PACKAGE EXECUTABLE`` finds it: <prefix>/lib/<package>/<exe>."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    try:
-        prefix = get_package_prefix(package)
-    except PackageNotFoundError:
-        raise FileNotFoundError(f'package {package!r} is not installed (is install/setup.bash sourced?)') from None
-    path = Path(prefix) / 'lib' / package / executable
-    if not path.exists():
-        raise FileNotFoundError(f'{path} does not exist: no executable {executable!r} in {package!r}')
-    return path
-
-
-def ros_environment(domain_id: int | None = None) -> dict:
-    """This process's environment with the network rule enforced."""
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    env['PYTHONUNBUFFERED'] = '1'
-    if domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(domain_id)
-    return env
 
 
 @dataclass
 class Managed:
     spec: NodeSpec
-    proc: subprocess.Popen
-    log_path: Path | None
+    proc: NodeProcess
     reported: bool = False
 
 
@@ -59,7 +32,7 @@ class Supervisor:
         self.nodes = list(nodes)
         self.params_file = params_file
         self.log_dir = Path(log_dir) if log_dir else None
-        self.env = env if env is not None else ros_environment()
+        self.env = env if env is not None else ros_env()
         self.echo = echo
         self.procs: dict[str, Managed] = {}
 
@@ -77,37 +50,14 @@ class Supervisor:
 
     def wait_for_log(self, name: str, pattern: str, timeout: float, progress: str | None = None, poll=0.2):
         """Block until node ``name`` logs a line matching ``pattern``; echo ``progress`` lines."""
-        m = self.procs[name]
-        if m.log_path is None:
-            raise ValueError('wait_for_log needs a log_dir')
-        want, show = re.compile(pattern), re.compile(progress) if progress else None
-        seen, t_end = 0, time.monotonic() + timeout
-        while True:
-            lines = m.log_path.read_text(errors='replace').splitlines() if m.log_path.exists() else []
-            for line in lines[seen:]:
-                if show and show.search(line):
-                    self.echo(f'[{name}] {line.split("] ", 1)[-1]}')
-                if want.search(line):
-                    return line
-            seen = len(lines)
-            if m.proc.poll() is not None:
-                raise RuntimeError(f'{name} exited (code {m.proc.returncode}) before logging /{pattern}/:\n'
-                                   + _tail(m.log_path))
-            if time.monotonic() > t_end:
-                raise TimeoutError(f'{name} did not log /{pattern}/ within {timeout:.0f} s')
-            time.sleep(poll)
+        return self.procs[name].proc.wait_for_log(pattern, timeout, progress, poll, echo=self.echo)
 
     def start_node(self, spec: NodeSpec) -> Managed:
         cmd = [str(executable_path(spec.package, spec.executable)), *spec.ros_args(self.params_file)]
         log_path = self.log_dir / f'{spec.name}.log' if self.log_dir else None
-        out = open(log_path, 'ab') if log_path else subprocess.DEVNULL
-        try:
-            proc = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, process_group=0)
-        finally:
-            if log_path:
-                out.close()
-        self.procs[spec.name] = Managed(spec, proc, log_path)
+        proc = NodeProcess(cmd, self.env, log_path, name=spec.name, append=True, own_group=True,
+                           echo=lambda msg: self.echo(f'[supervisor] {msg}'))
+        self.procs[spec.name] = Managed(spec, proc.start())
         self.echo(f'[supervisor] started {spec.name} (pid {proc.pid})')
         return self.procs[spec.name]
 
@@ -120,7 +70,7 @@ class Supervisor:
                 gone[name] = rc
                 if not m.reported:
                     m.reported = True
-                    tail = _tail(m.log_path)
+                    tail = m.proc.tail()
                     self.echo(f'[supervisor] {name} exited with code {rc}' + (f'; last log lines:\n{tail}' if rc and tail else ''))
         return gone
 
@@ -143,21 +93,9 @@ class Supervisor:
     def stop_node(self, name: str, *, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0) -> int:
         """Stop one node: SIGINT, then SIGTERM, then SIGKILL; returns its exit code."""
         m = self.procs[name]
-        for sig, wait in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, sigterm_timeout), (signal.SIGKILL, 5.0)):
-            if m.proc.poll() is not None:
-                break
-            try:
-                m.proc.send_signal(sig)
-            except ProcessLookupError:
-                break
-            try:
-                m.proc.wait(wait)
-            except subprocess.TimeoutExpired:
-                if sig == signal.SIGKILL:
-                    raise
-                self.echo(f'[supervisor] {name} ignored {sig.name}; escalating')
+        rc = m.proc.stop(sigint_timeout, sigterm_timeout)
         m.reported = True
-        return m.proc.returncode
+        return rc
 
     def stop(self, order: list[NodeSpec] | None = None, settle: float = 0.5) -> dict[str, int]:
         """Stop nodes in order, pausing ``settle`` s after each so what it sent last is delivered."""
@@ -177,9 +115,3 @@ class Supervisor:
     def __exit__(self, *exc):
         self.stop()
 
-
-def _tail(path: Path | None, n: int = 8) -> str:
-    if not path or not path.exists():
-        return ''
-    lines = path.read_text(errors='replace').splitlines()[-n:]
-    return '\n'.join('    ' + line for line in lines)

@@ -2,30 +2,19 @@
 
 Closed-loop tests need ctamd_sim (EngineSim) and ctamd_planner (the real
 Nelder–Mead plans); they are skipped when those packages are not importable.
-Planner solutions are cached on disk between runs (scripts/test.sh turns the
-pytest cache off) in $CTAMD_DRIVER_TEST_CACHE, default
-~/.cache/ctamd_driver_tests, keyed by the model digest, the request and a hash
-of the planner's source (so a planner change re-solves, a stale plan is never
-used).
+Planner solutions are ctamd_testing's plan fixtures, cached on disk between
+runs (scripts/test.sh turns the pytest cache off) and keyed by the model
+digest, the request and a hash of the planner's and the model's sources (so a
+planner change re-solves, a stale plan is never used).
 """
 import dataclasses
-import hashlib
-import os
-import pickle
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-_SRC = Path(__file__).resolve().parents[2]
-for _pkg in ('ctamd_model', 'ctamd_sim', 'ctamd_planner', 'ctamd_driver'):
-    _p = str(_SRC / _pkg)
-    if (_SRC / _pkg).is_dir() and _p not in sys.path:
-        sys.path.append(_p)
-
 from ctamd_model import ActuatorParams, DriveParams, ValveLimits
 from ctamd_driver.plans import Plan
+from ctamd_testing import plans as plan_fixtures
 
 
 def quintic_plan(kind='intake', direction='open', rpm=6000.0, T=4.5e-3, dt=50e-6, p=None, **kw):
@@ -62,59 +51,18 @@ def limits():
 
 
 # -- real plans from ctamd_planner -------------------------------------------------
-def _planner_source_hash():
-    import ctamd_planner
-    h = hashlib.sha256()
-    for f in sorted(Path(ctamd_planner.__file__).parent.glob('*.py')):
-        h.update(f.read_bytes())
-    return h.hexdigest()[:12]
-
-
 def solve_plan(suite, rpm, direction, kind='intake', dt=50e-6, cache_dir=None, max_evaluations=20000,
                gas_force=0.0, gas_decay=3e-4):
-    """A ctamd_driver Plan from the planner's Nelder–Mead solution (cached on disk); a gas force
-    (exhaust opening) is planned against when > 0."""
-    from ctamd_driver.plans import Plan
-    gas = (gas_force, gas_decay) if gas_force > 0 else ()
-    key = hashlib.sha256(repr((suite.digest(), rpm, direction, kind, dt, max_evaluations,
-                               _planner_source_hash()) + gas).encode()).hexdigest()[:20]
-    path = Path(cache_dir) / f'{key}.pkl' if cache_dir else None
-    if path is not None and path.exists():
-        d = pickle.loads(path.read_bytes())
-    else:
-        from ctamd_planner.optimiser import nelder_mead
-        from ctamd_planner.phase_plane import PhaseGrid, Problem
-        from ctamd_planner.plan import plan_from_profile
-        prob = Problem(suite, float(rpm), direction, kind,
-                       **({'gas_force_peak': gas_force, 'gas_force_decay': gas_decay} if gas else {}))
-        g = PhaseGrid(prob)
-        nm = nelder_mead(g, max_evaluations=max_evaluations)
-        pl = plan_from_profile('nelder_mead', g, nm.profile, evaluations=nm.evaluations, wall_time=nm.wall_time)
-        smp = pl.sample(1.0 / dt)
-        met = pl.metrics()
-        d = dict(valve_kind=kind, direction=direction, engine_speed_rpm=float(rpm),
-                 **{k: smp[k] for k in ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')},
-                 method='nelder_mead', topology=suite.drive.topology, params_digest=suite.digest(),
-                 ohmic_loss=met['ohmic_loss'], feasible=bool(nm.profile.feasible))
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(pickle.dumps(d))
-    d = dict(d)
-    d.pop('feasible', None)
-    return Plan.from_arrays(**d)
-
-
-def cache_root() -> Path:
-    base = os.environ.get('CTAMD_DRIVER_TEST_CACHE') or os.path.join(
-        os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache'), 'ctamd_driver_tests')
-    return Path(base)
+    """A ctamd_driver Plan from the planner's Nelder–Mead solution (cached in ``cache_dir``); a gas
+    force (exhaust opening) is planned against when > 0."""
+    return Plan.from_arrays(**plan_fixtures.solved_plan(
+        suite, rpm, direction, kind, dt=dt, max_evaluations=max_evaluations, gas_force=gas_force,
+        gas_decay=gas_decay, cache_dir=cache_dir))
 
 
 @pytest.fixture(scope='session')
 def plan_cache():
-    d = cache_root() / "plans"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+    return plan_fixtures.plans_dir()
 
 
 @pytest.fixture(scope='session')

@@ -22,8 +22,6 @@ class Busy(Node):
         for _ in range(20):
             self.n += 1
             self.pub.publish(UInt64(data=self.n))
-        if self.n == 20:
-            print('[busy] running', flush=True)
         if self.mode == 'crash' and self.n >= 2000:
             raise RuntimeError('a real bug')
         if self.mode == 'finish' and self.n >= 2000:

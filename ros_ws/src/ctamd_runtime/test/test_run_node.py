@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-sys.path.append(str(Path(__file__).resolve().parents[4] / 'tests' / 'sim'))
-from nodeproc import ros_env, unique_domain_id  # noqa: E402
+from ctamd_testing.domain import free_domain, release
+from ctamd_testing.process import ros_env
 
 pytest.importorskip('rclpy')
 pytest.importorskip('std_msgs.msg')
@@ -28,17 +28,17 @@ def start(mode, env):
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
-def wait_running(p, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    lines = []
-    while time.monotonic() < deadline:
-        line = p.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if '[busy] running' in line:
-            return lines
-    raise AssertionError('the node did not start:\n' + ''.join(lines))
+def wait_running(p, ros, timeout=60.0):
+    """The node runs once its first 'count' message arrives."""
+    from std_msgs.msg import UInt64
+    got = []
+    sub = ros.subscribe(UInt64, 'count', got.append, 10)
+    try:
+        if not ros.spin_until(lambda: got or p.poll() is not None, timeout) or not got:
+            p.kill()
+            raise AssertionError('the node did not start:\n' + p.communicate()[0])
+    finally:
+        ros.node.destroy_subscription(sub)
 
 
 def finish(p, timeout=30.0):
@@ -52,16 +52,30 @@ def finish(p, timeout=30.0):
 
 
 @pytest.fixture(scope='module')
-def env():
-    return ros_env(unique_domain_id())
+def domain():
+    d = free_domain()
+    yield d
+    release(d)
+
+
+@pytest.fixture(scope='module')
+def env(domain):
+    return ros_env(domain)
+
+
+@pytest.fixture(scope='module')
+def ros(domain):
+    from ctamd_testing.ros import RosHarness
+    with RosHarness('run_node_test', domain) as h:
+        yield h
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_a_signal_at_a_random_moment_exits_0(env, sig):
+def test_a_signal_at_a_random_moment_exits_0(env, ros, sig):
     rng = random.Random(sig)
     for _ in range(8):
         p = start('run', env)
-        wait_running(p)
+        wait_running(p, ros)
         time.sleep(rng.uniform(0.0, 0.3))
         os.kill(p.pid, sig)
         rc, out = finish(p)
