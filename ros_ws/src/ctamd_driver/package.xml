@@ -19,6 +19,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ctamd_testing</test_depend>
   <test_depend>ctamd_sim</test_depend>
   <test_depend>ctamd_planner</test_depend>
 

@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ctamd_testing</test_depend>
   <test_depend>std_msgs</test_depend>
 
   <export>

@@ -11,10 +11,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <!-- ctamd_testing.plans only -->
-  <exec_depend>ctamd_model</exec_depend>
-  <exec_depend>ctamd_planner</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
+  <!-- ctamd_testing.plans imports ctamd_model and ctamd_planner when called; they are not
+       declared here, as ctamd_runtime (which the planner needs) test-depends on this package -->
 
   <test_depend>python3-pytest</test_depend>
 
