@@ -75,7 +75,7 @@ class Driver:
 
     def __init__(self, ctx, profile, n_steps, answer=True):
         self.ros = RosHarness('test_driver', context=ctx)
-        self.node, self.ex = self.ros.node, self.ros.executor
+        self.ex = self.ros.executor
         self.profile = profile
         self.n_steps = n_steps
         self.answer = answer
