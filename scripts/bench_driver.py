@@ -59,8 +59,11 @@ def bench_node(sim_names, steps):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_DOMAIN_ID', str(free_domain()))
     rclpy.init()
+    from rclpy.parameter import Parameter
+
     from ctamd_driver.driver_node import DriverNode
-    node = DriverNode()
+    # no subscriber on actuator/command here: do not wait for one before answering
+    node = DriverNode(parameter_overrides=[Parameter('wait_for_subscribers', value=0)])
     sim = EngineSim({'sensors.encoder_bits': 14, 'sensors.measure_velocity': False,
                      'valves.names': list(sim_names)})
     ts = []
