@@ -14,12 +14,15 @@ spin_until_future_complete, no background threads), so a test owns its timing.
 """
 from __future__ import annotations
 
+import os
 import time
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from . import diagnostics as _diag
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # the network rule for this process's nodes too
 
 
 def spin_until(executor, predicate, timeout: float, step: float = 0.05) -> bool:
