@@ -11,7 +11,8 @@ import time
 
 import pytest
 
-from nodeproc import NodeProcess, node_command, ros_env, spin_until
+from ctamd_testing.process import NodeProcess, node_command, ros_env  # noqa: E402
+from ctamd_testing.ros import spin_until  # noqa: E402
 
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue  # noqa: E402
