@@ -5,34 +5,27 @@
 
 Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
-callback (ActuatorState message in → ActuatorCommand published) when rclpy
-and ctamd_interfaces are importable (source scripts/env.sh).  Plans are the
-planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
+callback (ActuatorState message in → ActuatorCommand published).  Run it
+after `source scripts/env.sh` (the core takes its constants from the built
+ctamd_interfaces).  Plans are the planner's Nelder–Mead plans at 6000 rpm
+(cached like the driver tests').
 """
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('ctamd_model', 'ctamd_sim', 'ctamd_planner', 'ctamd_driver'):
-    sys.path.append(str(ROOT / 'ros_ws' / 'src' / pkg))
-sys.path.append(str(ROOT / 'ros_ws' / 'src' / 'ctamd_driver' / 'test'))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def _plans():
-    """Real planner plans at 6000 rpm (solved once, cached like the tests do)."""
-    from conftest import solve_plan
+    """Real planner plans at 6000 rpm (solved once, in the tests' plan cache)."""
+    from ctamd_driver.plans import Plan
     from ctamd_model import SuiteParams
-    from conftest import cache_root
-    cache = str(cache_root() / 'plans')
+    from ctamd_testing.plans import plans_dir, solved_plan
     out = []
     for d in ('open', 'close'):
         for k in ('intake', 'exhaust'):
-            p = solve_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=cache)
+            p = Plan.from_arrays(**solved_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=plans_dir()))
             p.valve_kind = k
             out.append(p)
     return out
@@ -63,16 +56,21 @@ def bench_node(sim_names, steps):
     import rclpy
     from ctamd_interfaces.msg import ActuatorState, EngineState
     from ctamd_sim.engine_sim import EngineSim
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', '199')
+    from ctamd_testing.domain import free_domain
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(free_domain()))
     rclpy.init()
+    from rclpy.parameter import Parameter
+
     from ctamd_driver.driver_node import DriverNode
-    node = DriverNode()
+    # no subscriber on actuator/command here: do not wait for one before answering
+    node = DriverNode(parameter_overrides=[Parameter('wait_for_subscribers', value=0)])
     sim = EngineSim({'sensors.encoder_bits': 14, 'sensors.measure_velocity': False,
                      'valves.names': list(sim_names)})
     ts = []
     try:
         node._make_core(list(sim.valve_names))
+        node.lockstep.wait_for_subscribers = 0  # no sim subscribes here: answer from the first state
         for p in _plans():
             node.core.add_plan(p)
         sent = []
