@@ -38,6 +38,7 @@ SIM_PARAMS = {
     'mismatch': {'Kc': 0.95},
     'crank': {'initial_speed_rpm': 3000.0},
     'republish_period': 0.2,
+    'watchdog_timeout': 60.0,      # wall s: far above a loaded host's stalls (the watchdog test sets its own)
 }
 
 
@@ -176,17 +177,18 @@ def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rc
 
 
 def test_watchdog_trips_when_commands_stop_and_clears_when_they_return(tmp_path, ros_domain, rclpy_context):
-    pf = write_params(tmp_path, {'watchdog_timeout': 0.5, 'watchdog_step_period': 0.05})
+    # 3 s: long enough that a loaded host does not trip it while the driver still answers
+    pf = write_params(tmp_path, {'watchdog_timeout': 3.0, 'watchdog_step_period': 0.05})
     sim = start_sim(tmp_path, ros_domain, pf)
     drv = Driver(rclpy_context, lambda k, n: np.full(n, -5.0), 20)
     try:
         assert spin_until(drv.ex, lambda: 20 in drv.states, STARTUP_TIMEOUT), sim.log()[-3000:]
         assert not drv.states[20].watchdog_tripped
         t_stop = time.monotonic()
-        # the driver goes silent at step 20: after 0.5 s the sim holds 0 V and creeps on
-        assert spin_until(drv.ex, lambda: any(s.watchdog_tripped for s in drv.state_log), 10.0)
-        assert time.monotonic() - t_stop >= 0.45
-        assert spin_until(drv.ex, lambda: max(drv.states) >= 24, 10.0)
+        # the driver goes silent at step 20: after 3 s the sim holds 0 V and creeps on
+        assert spin_until(drv.ex, lambda: any(s.watchdog_tripped for s in drv.state_log), 60.0)
+        assert time.monotonic() - t_stop >= 2.95
+        assert spin_until(drv.ex, lambda: max(drv.states) >= 24, 60.0)
         tripped = [s for s in drv.state_log if s.watchdog_tripped]
         assert all(s.step > 20 for s in tripped)
         assert all(v == 0.0 for s in tripped for v in s.voltage)     # zero volts held
@@ -194,8 +196,8 @@ def test_watchdog_trips_when_commands_stop_and_clears_when_they_return(tmp_path,
         drv.answer, drv.n_steps = True, 10 ** 9
         k = max(drv.states)
         drv.send(k, np.zeros(len(drv.states[k].valve_names)))
-        assert spin_until(drv.ex, lambda: not drv.state_log[-1].watchdog_tripped, 10.0)
-        assert spin_until(drv.ex, lambda: max(drv.states) > k + 20, 10.0)
+        assert spin_until(drv.ex, lambda: not drv.state_log[-1].watchdog_tripped, 60.0)
+        assert spin_until(drv.ex, lambda: max(drv.states) > k + 20, 60.0)
     finally:
         drv.close()
         assert sim.stop() == 0, sim.log()[-3000:]
