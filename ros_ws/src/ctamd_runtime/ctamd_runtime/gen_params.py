@@ -51,6 +51,8 @@ NODES: tuple[NodeParams, ...] = (
                'ros2 run ctamd_bringup speed_profile --ros-args --params-file config/speed_profile.yaml'),
     NodeParams('planner', 'ctamd_planner.parameters:SCHEMA', 'ctamd_planner', 'config/planner.yaml',
                'ros2 run ctamd_planner planner_node --ros-args --params-file config/planner.yaml'),
+    NodeParams('driver', 'ctamd_driver.parameters:SCHEMA', 'ctamd_driver', 'config/driver.yaml',
+               'ros2 run ctamd_driver driver_node --ros-args --params-file config/driver.yaml'),
 )
 
 ENGINE_YAML = 'ctamd_bringup/config/engine.yaml'
