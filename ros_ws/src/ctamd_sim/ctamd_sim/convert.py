@@ -16,10 +16,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ctamd_model import electrical_torque
-
-# {code: name} from ActuatorState's FAULT_* constants ('FAULT_OPEN_CIRCUIT' -> 'open_circuit')
-FAULT_NAMES = {getattr(ActuatorState, a): a[len('FAULT_'):].lower()
-               for a in dir(ActuatorState) if a.startswith('FAULT_')}
+from .faults import FAULT_NAMES  # noqa: F401 (the diagnostics' fault names)
 
 
 def stamp(t_ns: int) -> Time:

@@ -1,15 +1,18 @@
-"""Fault codes (equal to ctamd_interfaces/ActuatorState FAULT_*) and per-valve masks."""
+"""Fault codes (ctamd_interfaces/ActuatorState FAULT_*, the one definition) and per-valve masks."""
 from __future__ import annotations
 
 import numpy as np
 
-FAULT_NONE = 0
-FAULT_STUCK = 1
-FAULT_OPEN_CIRCUIT = 2
-FAULT_SENSOR_DROPOUT = 3
-FAULT_OVERCURRENT_TRIP = 4
-FAULT_NAMES = {FAULT_NONE: 'none', FAULT_STUCK: 'stuck', FAULT_OPEN_CIRCUIT: 'open_circuit',
-               FAULT_SENSOR_DROPOUT: 'sensor_dropout', FAULT_OVERCURRENT_TRIP: 'overcurrent_trip'}
+from ctamd_interfaces.msg import ActuatorState
+
+FAULT_NONE = ActuatorState.FAULT_NONE
+FAULT_STUCK = ActuatorState.FAULT_STUCK
+FAULT_OPEN_CIRCUIT = ActuatorState.FAULT_OPEN_CIRCUIT
+FAULT_SENSOR_DROPOUT = ActuatorState.FAULT_SENSOR_DROPOUT
+FAULT_OVERCURRENT_TRIP = ActuatorState.FAULT_OVERCURRENT_TRIP
+# {code: name} from the FAULT_* constants ('FAULT_OPEN_CIRCUIT' -> 'open_circuit')
+FAULT_NAMES = {getattr(ActuatorState, a): a[len('FAULT_'):].lower()
+               for a in dir(ActuatorState) if a.startswith('FAULT_')}
 FAULT_CODES = {v: k for k, v in FAULT_NAMES.items()}
 # The one code reported per valve when several faults are active.
 PRIORITY = (FAULT_OVERCURRENT_TRIP, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FAULT_SENSOR_DROPOUT)

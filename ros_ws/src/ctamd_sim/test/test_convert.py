@@ -20,7 +20,6 @@ VALVES = {'valves': {'names': ['cyl1_intake_a', 'cyl1_exhaust_a']}}
 
 def test_fault_names_come_from_the_message_and_agree_with_the_sim():
     assert convert.FAULT_NAMES[ActuatorState.FAULT_OPEN_CIRCUIT] == 'open_circuit'
-    assert convert.FAULT_NAMES == faults.FAULT_NAMES     # EngineSim's ROS-free table has not drifted
 
 
 def test_command_voltage_takes_rclpy_arrays_without_a_copy_and_plain_lists():
