@@ -12,7 +12,7 @@ from ctamd_interfaces.msg import ActuatorState  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 
 from ctamd_model import electrical_torque  # noqa: E402
-from ctamd_sim import EngineSim, convert, faults  # noqa: E402
+from ctamd_sim import EngineSim, convert  # noqa: E402
 from ctamd_sim.lockstep import LockStepServer, Outputs  # noqa: E402
 
 VALVES = {'valves': {'names': ['cyl1_intake_a', 'cyl1_exhaust_a']}}
