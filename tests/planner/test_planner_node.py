@@ -17,7 +17,12 @@ from conftest import (GRID, NODE_BUDGET, REFERENCE_TIME_LIMIT, Client, NodeProce
                       unique_domain_id, write_params)
 
 CONTROL_RATE = 10000.0
-SUCCESS, INVALID, INFEASIBLE, SOLVER_FAILED, INTERNAL = 0, 1, 2, 3, 4
+pytest.importorskip('ctamd_interfaces.srv')
+from ctamd_interfaces.srv import PlanTrajectory  # noqa: E402
+
+_R = PlanTrajectory.Response          # result codes as the generated type defines them
+SUCCESS, INVALID, INFEASIBLE, SOLVER_FAILED, INTERNAL = (_R.SUCCESS, _R.INVALID_REQUEST, _R.INFEASIBLE,
+                                                         _R.SOLVER_FAILED, _R.INTERNAL_ERROR)
 NAN, INF = float('nan'), float('inf')
 
 
