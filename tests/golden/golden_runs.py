@@ -90,8 +90,7 @@ def plans_6000(suite=None):
 
 BAG_PROFILE = '1500:0.09,3000:0.06,6000:0.09'
 BAG_PROFILE_END = 0.24          # s of simulated time
-BAG_TOPICS = ('/actuator/state', '/actuator/command', '/engine/state', '/valve_events', '/joint_states',
-              '/controller_state')
+BAG_TOPICS = ('/actuator/state', '/actuator/command', '/engine/state', '/valve_events', '/controller_state')
 BAG_LAST_STEP = 4700            # 5 ms before BAG_PROFILE_END at 20 kHz: clear of the stop at the end
 
 
@@ -102,8 +101,9 @@ def bag_counts(bag) -> dict:
     sim re-sends a state that waits for its command, so raw counts and receive
     times depend on the machine; distinct stamps (or steps) up to the end come
     from the lock-step run alone and are deterministic.  Left out: topics stamped by wall timers (/diagnostics,
-    /planned_trajectory) and /engine/command, whose sim-time timer in the speed
-    profile skips ticks when /clock outruns a loaded host.
+    /planned_trajectory), /joint_states (best effort by design: a viewer's topic
+    may drop) and /engine/command, whose sim-time timer in the speed profile
+    skips ticks when /clock outruns a loaded host.
     """
     from rosbags.highlevel import AnyReader
     end_ns = int(round(BAG_LAST_STEP * 50e3))
