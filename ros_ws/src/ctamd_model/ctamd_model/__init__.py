@@ -1,11 +1,20 @@
-"""CTAMD actuator physics: pure numpy/scipy, no rclpy.  See DESIGN.md §2."""
-from .dynamics import (InverseResult, cogging_potential, cogging_stiffness, cogging_torque,
-                       electrical_torque, inverse_current, inverse_dynamics, mechanical_energy,
-                       state_derivative, torque_factor)
+"""CTAMD actuator physics: numpy/scipy (numba where installed), no rclpy.
+
+The one home of every equation of the suite: parameters and the model loader,
+torque maps, the right-hand side and the RK4 sub-step (:mod:`.equations`, one
+source for numpy and compiled code), inverse dynamics, lift, the 5–95 % time,
+landing velocity, ohmic loss, supply energy per topology, and the limits check.
+"""
+from .dynamics import (InverseResult, TorqueMaps, cogging_potential, cogging_stiffness, cogging_torque,
+                       electrical_torque, inverse_current, inverse_dynamics, magnetic_energy, mechanical_energy,
+                       state_derivative, torque_factor, torque_maps)
+from .energy import (bus_power, coil_energy, drive_levels, duty, ohmic_increment, ohmic_loss,
+                     single_switch_duty, supply_energy, supply_increment)
 from .kinematics import lift, theta_e, theta_m_from_e, theta_m_from_lift, valve_velocity
-from .metrics import (BIPOLAR, TransitionMetrics, crossing_time, current_sign, ohmic_loss,
-                      supply_energy, t_5_95, transition_metrics)
-from .params import (SWITCH_COUNT, TOPOLOGIES, ActuatorParams, DriveParams, SuiteParams,
+from .loader import default_model_file, load_suite
+from .metrics import (BIPOLAR, LIFT_LEVELS, TransitionMetrics, TransitionRecorder, check_limits, crossing,
+                      current_sign, landing_velocity, lift_levels, t_5_95, transition_metrics)
+from .params import (SWITCH_COUNT, TOPOLOGIES, ActuatorParams, DriveParams, SuiteParams, TransitionLimits,
                      ValveLimits)
 from .shapes import ParameterError, TorqueShape
 

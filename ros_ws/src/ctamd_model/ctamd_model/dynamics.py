@@ -1,23 +1,27 @@
-"""Torque maps, forward and inverse dynamics of the CTAMD (DESIGN.md §2).
+"""Torque maps, forward and inverse dynamics of the CTAMD, numpy face (time × valves).
 
     J_eq·θ̈m = T_c(θe) + Kt·I·f_e(θe) + T_d
     L·dI/dt  = V − R·I − Kt·f_e(θe)·θ̇m          (back-EMF)
 
-with T_c = Kc·f_c(θe) (default f_c = −sin 2θe) and f_e default sin θe.
+with T_c = Kc·f_c(θe) (default f_c = −sin 2θe) and f_e default sin θe.  The
+right-hand side itself is :mod:`ctamd_model.equations` (one definition for numpy
+and compiled code); this module evaluates the shapes and serves arrays.
 All functions broadcast over arrays (samples × valves).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import equations as eq
 from .kinematics import theta_e
 from .params import ActuatorParams
 
 
 def cogging_torque(p: ActuatorParams, theta_m):
-    """T_c, N·m (the valve 'spring')."""
+    """T_c, N·m (the valve 'spring'), from the cogging shape."""
     return p.Kc * p.cogging_shape(theta_e(p, theta_m))
 
 
@@ -40,12 +44,58 @@ def electrical_torque(p: ActuatorParams, theta_m, current):
     return torque_factor(p, theta_m) * np.asarray(current, dtype=float)
 
 
+class TorqueMaps:
+    """k_f(θm) and T_c(θm) of one actuator for hot loops, and its packed parameters ``P``.
+
+    The default sinusoid shapes take the fast path (one sin and one cos, the same lines
+    compiled kernels run: :func:`ctamd_model.equations.torque_maps`).  Any other shape —
+    a measured table — is evaluated by its TorqueShape: ``shapes`` is then the callable to
+    hand the equations as ``maps``.  Tables have no compiled form (scipy splines): code
+    that compiles must check ``fast`` and fall back to numpy (ctamd_sim does).
+    """
+
+    def __init__(self, p: ActuatorParams, P: np.ndarray | None = None):
+        self.p = p
+        self.P = eq.pack(p) if P is None else P
+        self.fast = eq.fast_path(p)
+        self.shapes = None if self.fast else self._shape_maps
+
+    def _shape_maps(self, theta_m):
+        x = self.P[eq.P_PP] * theta_m
+        p = self.p
+        return p.Kt * p.electrical_shape(x), p.Kc * p.cogging_shape(x)
+
+    def __call__(self, theta_m):
+        """(k_f, T_c) at θm."""
+        if self.fast:
+            return eq.torque_maps(theta_m, self.P)
+        return self._shape_maps(theta_m)
+
+    def kf(self, theta_m):
+        """k_f alone."""
+        if self.fast:
+            return eq.torque_factor_fast(theta_m, self.P)
+        return self.p.Kt * self.p.electrical_shape(self.P[eq.P_PP] * theta_m)
+
+
+@functools.lru_cache(maxsize=32)
+def torque_maps(p: ActuatorParams) -> TorqueMaps:
+    """The (cached) TorqueMaps of an actuator."""
+    return TorqueMaps(p)
+
+
 def state_derivative(p: ActuatorParams, theta_m, omega_m, current, voltage, disturbance_torque=0.0):
-    """d/dt of (θm, ωm, I) for the applied voltage and a disturbance torque."""
-    k = torque_factor(p, theta_m)
-    alpha = (cogging_torque(p, theta_m) + k * current + disturbance_torque) / p.J_eq
-    didt = (voltage - p.R * current - k * omega_m) / p.L
-    return np.asarray(omega_m, dtype=float), alpha, didt
+    """d/dt of (θm, ωm, I) for the applied voltage and a disturbance torque (the equations' numpy face)."""
+    m = torque_maps(p)
+    th = np.asarray(theta_m, dtype=float)
+    om = np.asarray(omega_m, dtype=float)
+    alpha, didt = eq.rhs(th, om, current, voltage, 0.0, None, None, None, disturbance_torque, m.P, m.shapes)
+    return om, alpha, didt
+
+
+def magnetic_energy(p: ActuatorParams, current):
+    """½·L·I², J."""
+    return 0.5 * p.L * np.asarray(current, dtype=float) ** 2
 
 
 def mechanical_energy(p: ActuatorParams, theta_m, omega_m):

@@ -196,6 +196,14 @@ class DriveParams:
 
 
 @dataclass(frozen=True)
+class TransitionLimits:
+    """What one transition may take at one engine speed (ValveLimits.at)."""
+    t_5_95: float                        # s
+    duration: float = math.inf           # s, seat to stop
+    landing_velocity: float = math.inf   # m/s
+
+
+@dataclass(frozen=True)
 class ValveLimits:
     """Valve requirements; times scale with 1/rpm (same crank-angle duration).
 
@@ -237,6 +245,10 @@ class ValveLimits:
         """Allowed seat-to-stop time at this engine speed, s."""
         self._check_rpm(rpm)
         return self.max_total_crank_deg / (6.0 * rpm)  # crank deg/s = 6·rpm
+
+    def at(self, rpm: float) -> TransitionLimits:
+        """The limits of one transition at this engine speed."""
+        return TransitionLimits(self.t_5_95(rpm), self.total_time(rpm), self.landing_velocity_max)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> 'ValveLimits':

@@ -139,7 +139,7 @@ def test_inverse_is_vectorised_over_valves():
     inv1 = cm.inverse_dynamics(p, t, th, om, al)
     assert inv2.current.shape == (501, 2)
     np.testing.assert_allclose(inv2.current[:, 1], inv1.current)
-    m = cm.transition_metrics(p, t, th2, np.stack([om, om], 1), inv2.current, inv2.voltage)
+    m = cm.transition_metrics(p, cm.DriveParams(), t, th2, np.stack([om, om], 1), inv2.current, inv2.voltage)
     assert m.ohmic_loss.shape == (2,) and m.t_5_95.shape == (2,)
     assert m.current_sign[0] == cm.BIPOLAR   # the cubic needs both current signs
     assert m.landing_velocity[0] == pytest.approx(0.0, abs=1e-9)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ctamd_model import SWITCH_COUNT, cogging_torque, lift, ohmic_loss, torque_factor
 from ctamd_model.metrics import current_sign
-from ctamd_model.metrics import supply_energy as coil_supply_energy
+from ctamd_model import coil_energy as coil_supply_energy
 
 from .phase_plane import PhaseGrid, Problem, Profile
 
