@@ -66,7 +66,7 @@ def bench_inproc(n_steps, repeats, cfg):
             # the integrator alone (drive + RK4 sub-steps + located events), without the
             # Measurement / sensors / bookkeeping of EngineSim.step
             sim.reset()
-            inner = sim._step_compiled_zoh
+            inner = sim.stepper.step
             spent = [0.0]
 
             def timed(*a, **k):
@@ -74,7 +74,7 @@ def bench_inproc(n_steps, repeats, cfg):
                 r = inner(*a, **k)
                 spent[0] += time.process_time() - t
                 return r
-            sim._step_compiled_zoh = timed
+            sim.stepper.step = timed
             for v in volts:
                 sim.step(v)
             row['integrator_cpu_us_per_step'] = spent[0] / n_steps * 1e6

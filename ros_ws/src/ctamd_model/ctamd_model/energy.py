@@ -39,6 +39,12 @@ def bus_coefficient(single, d, v, vbus, s):
     return v
 
 
+@jitable
+def clamp_coefficient(d, vclamp, s):
+    """Single-switch clamp power per ampere of coil current: (1 − d)·Vclamp in the carried sense."""
+    return (1.0 - d) * (vclamp * s)
+
+
 def drive_levels(drive: DriveParams) -> tuple[float, float]:
     """(lo, hi): the voltages the stage switches between, in the carried sense."""
     lo = -drive.clamp_voltage if drive.topology == 'single_switch' else -drive.bus_voltage

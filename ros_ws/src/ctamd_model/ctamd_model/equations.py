@@ -142,23 +142,20 @@ def rhs(th, om, I, V, t, g0, sg, cd, td, P, maps):
 
 
 # -- the integration sub-step ------------------------------------------------------
-@jitable
+@jitable(inline=True)
 def rk4_substep(th, om, I, V, t, h, fr, sg, cd, g0, P, maps, a1, d1):
     """One classic RK4 step of length h with V held: (θ, ω, I, ∫I dt, ∫I² dt).
 
     fr: 1 for a free valve, 0 for one a contact holds or that is stuck (its acceleration is
-    masked, θ and ω stay).  a1, d1: the unmasked derivative at the start when the caller has
-    it (else None).  q = ∫I dt and w = ∫I² dt use the same weights: the ohmic loss is R·w and
-    a supply that draws c watts per ampere gives c·q.  The current is returned unprojected:
-    a one-sign caller clips a wrong-sign result (and locates the zero crossing)."""
+    masked, θ and ω stay).  a1, d1: the unmasked derivative at the start, ``rhs`` there (the
+    callers have it: a latched valve's release check needs it too).  q = ∫I dt and w = ∫I² dt
+    use the same weights: the ohmic loss is R·w and a supply that draws c watts per ampere
+    gives c·q.  The current is returned unprojected: a one-sign caller clips a wrong-sign
+    result (and locates the zero crossing)."""
     hh = 0.5 * h
-    if a1 is None:
-        a0, b0 = rhs(th, om, I, V, t, g0, sg, cd, None, P, maps)
-    else:
-        a0, b0 = a1, d1
-    a0 = a0 * fr
-    om2 = om + hh * a0
-    I2 = I + hh * b0
+    a1 = a1 * fr
+    om2 = om + hh * a1
+    I2 = I + hh * d1
     a2, d2 = rhs(th + hh * om, om2, I2, V, t + hh, g0, sg, cd, None, P, maps)
     a2 = a2 * fr
     om3 = om + hh * a2
@@ -171,9 +168,16 @@ def rk4_substep(th, om, I, V, t, h, fr, sg, cd, g0, P, maps, a1, d1):
     a4 = a4 * fr
     h6 = h / 6.0
     thn = th + h6 * (om + 2.0 * (om2 + om3) + om4)
-    omn = om + h6 * (a0 + 2.0 * (a2 + a3) + a4)
-    In = I + h6 * (b0 + 2.0 * (d2 + d3) + d4)
+    omn = om + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    In = I + h6 * (d1 + 2.0 * (d2 + d3) + d4)
     q = h6 * (I + 2.0 * (I2 + I3) + I4)
     w = h6 * (I * I + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
     return thn, omn, In, q, w
 
+
+
+@jitable
+def rk4_step(th, om, I, V, t, h, fr, sg, cd, g0, P, maps):
+    """:func:`rk4_substep` from a state alone (the start derivative computed here)."""
+    a1, d1 = rhs(th, om, I, V, t, g0, sg, cd, None, P, maps)
+    return rk4_substep(th, om, I, V, t, h, fr, sg, cd, g0, P, maps, a1, d1)

@@ -45,11 +45,17 @@ def njit(*args, **kw):
     return lambda fn: fn
 
 
-def jitable(fn):
-    """Plain Python for numpy arrays; compiled (inlined) when a numba kernel calls it."""
+def jitable(fn=None, *, inline=False):
+    """Plain Python for numpy arrays; compiled when a numba kernel calls it.
+
+    inline=True inlines it at numba's IR level (for a large function LLVM would leave as a
+    call); such a function must not branch on ``x is None`` of its own arguments, because
+    after inlining numba no longer prunes those branches."""
+    if fn is None:
+        return lambda f: jitable(f, inline=inline)
     if numba is None:
         return fn
-    return register_jitable(fn)
+    return register_jitable(inline='always' if inline else 'never')(fn)
 
 
 def vectorize(signature):

@@ -1,7 +1,14 @@
 """θm ↔ θe ↔ lift.  Lift is linear in θm (constant J_eq, eq. 1), zero at the seat."""
 import numpy as np
 
+from .jit import jitable
 from .params import ActuatorParams
+
+
+@jitable
+def lift_of(theta_m, r, theta_seat):
+    """lift = r·(θm − θm,seat), m (the compiled kernels' form of :func:`lift`)."""
+    return r * (theta_m - theta_seat)
 
 
 def theta_e(p: ActuatorParams, theta_m):
@@ -15,7 +22,7 @@ def theta_m_from_e(p: ActuatorParams, theta_e_):
 
 def lift(p: ActuatorParams, theta_m):
     """Valve lift, m, from the seat."""
-    return p.r * (np.asarray(theta_m, dtype=float) - p.theta_m_seat)
+    return lift_of(np.asarray(theta_m, dtype=float), p.r, p.theta_m_seat)
 
 
 def theta_m_from_lift(p: ActuatorParams, x):

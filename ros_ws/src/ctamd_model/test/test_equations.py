@@ -68,11 +68,11 @@ def test_one_definition_for_arrays_python_scalars_and_compiled_code(friction):
     th, om, I, V, sg, cd, g0 = _states()
     h, t = 12.5e-6, 2e-4
     fr = np.where(np.arange(th.size) % 5 == 0, 0.0, 1.0)
-    vec = eq.rk4_substep(th, om, I, V, t, h, fr, sg, cd, g0, P, None, None, None)
-    compiled = njit(lambda *a: eq.rk4_substep(*a, None, None, None))
+    vec = eq.rk4_step(th, om, I, V, t, h, fr, sg, cd, g0, P, None)
+    compiled = njit(lambda *a: eq.rk4_step(*a, None))
     for i in range(0, th.size, 7):
         args = (th[i], om[i], I[i], V[i], t, h, fr[i], sg[i], cd[i], g0[i], P)
-        py = eq.rk4_substep(*args, None, None, None)
+        py = eq.rk4_step(*args, None)
         c = compiled(*args)
         for j in range(5):
             assert float(py[j]) == pytest.approx(float(vec[j][i]), rel=1e-14, abs=1e-300)
@@ -107,7 +107,7 @@ def test_gas_force_opposes_with_its_decay_and_none_means_none():
 def _integrate(P, th, om, I, V, h, n, cd=None):
     e_ohm = e_supply = 0.0
     for _ in range(n):
-        th, om, I, q, w = eq.rk4_substep(th, om, I, V, 0.0, h, 1.0, None, cd, None, P, None, None, None)
+        th, om, I, q, w = eq.rk4_step(th, om, I, V, 0.0, h, 1.0, None, cd, None, P, None)
         e_ohm += P[eq.P_R] * w
         e_supply += V * q
     return th, om, I, e_ohm, e_supply

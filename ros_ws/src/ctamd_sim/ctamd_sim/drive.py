@@ -21,7 +21,8 @@ current decays through the diodes / clamp at the off-voltage and then stays
 at zero (for an H-bridge the direction is the current's at the trip).
 
 ``s`` is DriveParams.current_sign (default −1), so "+Vbus" means driving
-current in the allowed direction.  The drive is the averaged model; with
+current in the allowed direction.  The duty and the power per ampere are
+ctamd_model's (ctamd_model.energy: the one duty formula).  The drive is the averaged model; with
 ``pwm`` the plant gets, per sub-step, the exact average of a centre-aligned
 PWM waveform over that sub-step (the ripple resolved at sub-step level).
 """
@@ -29,7 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ctamd_model import DriveParams
+from ctamd_model import DriveParams, drive_levels
+from ctamd_model.energy import bus_coefficient, clamp_coefficient, duty
 
 #: relative tolerance before a command counts as over-range
 OVER_RANGE_TOL = 1e-9
@@ -46,8 +48,7 @@ class Drive:
         self.vclamp = dp.clamp_voltage
         self.current_limit = dp.current_limit
         self.sign = float(dp.current_sign) if self.unipolar else 1.0
-        self.hi = self.vbus
-        self.lo = -self.vclamp if self.single else -self.vbus
+        self.lo, self.hi = drive_levels(dp)
         self.pwm = bool(pwm)
         self.pwm_period = 1.0 / pwm_frequency
         # per-valve current direction (changes for a tripped H-bridge valve)
@@ -94,7 +95,7 @@ class Drive:
         u = np.clip(self.sign * v_cmd, self.lo, self.hi) if self.unipolar else np.clip(v_cmd, self.lo, self.hi)
         # u: the command in the carried direction's coordinates (for an H-bridge s = +1 unless tripped)
         span = self.hi - self.lo
-        d = (u - self.lo) / span
+        d = duty(u, self.lo, self.hi)
         any_trip = tripped.any()
         if any_trip:
             d = np.where(tripped, 0.0, d)
@@ -103,12 +104,8 @@ class Drive:
             V = s * (self.lo + d * span)
         else:   # the clipped command itself (exact), or the off-voltage of a tripped valve
             V = s * np.where(tripped, self.lo, u) if any_trip else s * u
-        if self.single:
-            cbus = d * (self.vbus * s)
-            cclamp = (1.0 - d) * (self.vclamp * s)
-        else:
-            cbus = V
-            cclamp = None
+        cbus = bus_coefficient(self.single, d, V, self.vbus, s)
+        cclamp = clamp_coefficient(d, self.vclamp, s) if self.single else None
         if open_circuit.any():
             V = np.where(open_circuit, 0.0, V)
         if self.unipolar:

@@ -1,8 +1,8 @@
 """Sensor effects (encoder quantisation, current noise) and the exhaust gas-force timing.
 
-Friction and the gas-force torque itself live in the plant's derivative
-(plant.py); here is what decides *when* a gas force may start, and what the
-measurements look like.
+Friction and the gas-force torque itself are terms of the one right-hand side
+(ctamd_model.equations, parameters packed by the plant); here is what decides
+*when* a gas force may start, and what the measurements look like.
 """
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ class GasTiming:
     exhaust valves leaves the seat while the crank is inside the window
     [start, end) degrees after that cylinder's firing TDC (default 90–270°:
     late expansion to early exhaust stroke).  The force then decays as
-    F_peak·exp(−t/τ) (plant.py) — the seat carries it while the valve is on it.
+    F_peak·exp(−t/τ) (ctamd_model.equations) — the seat carries it while the valve is on it.
     """
 
     def __init__(self, is_exhaust, firing_tdc_deg, window_start_deg, window_end_deg):

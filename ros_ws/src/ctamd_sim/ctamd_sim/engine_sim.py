@@ -16,7 +16,9 @@ Configuration: a mapping with the keys of :mod:`ctamd_sim.config` (nested or
 dotted), or a YAML file (``EngineSim.from_yaml``) holding that mapping — a ROS
 parameter file works too (its ``sim_node`` / ``/**`` ``ros__parameters``).
 The actuator/drive model comes from ``suite`` (a ctamd_model SuiteParams) or
-else from the config's ``model_file`` ('' = ctamd_model's config/actuator.yaml).
+else from the config's ``model_file`` through ctamd_model.load_suite ('' = the
+shipped defaults).  The integrator backend (``backend``) is a
+:mod:`ctamd_sim.stepper`.
 
 Determinism: the same config and the same voltage sequence give bit-identical
 results (the sensor noise comes from a seeded Generator that reset() restarts).
@@ -31,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ctamd_model import ParameterError, SuiteParams, lift
+from ctamd_model import ParameterError, SuiteParams, default_model_file, landing_velocity, lift, load_suite
 
 from . import config as _config
 from .crank import Crank
@@ -39,7 +41,8 @@ from .drive import Drive
 from .effects import GasTiming, Sensors
 from .faults import FAULT_CODES, FAULT_NAMES, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FaultState
 from .faults import FAULT_OVERCURRENT_TRIP, FAULT_SENSOR_DROPOUT
-from .plant import SEAT, STOP, Plant
+from .plant import SEAT, Plant
+from .stepper import make_stepper
 from .valves import ValveLayout
 
 # the config keys that start valves faulted, and their codes
@@ -47,23 +50,7 @@ INITIAL_FAULTS = (('faults.stuck', FAULT_STUCK), ('faults.open_circuit', FAULT_O
                   ('faults.sensor_dropout', FAULT_SENSOR_DROPOUT), ('faults.overcurrent_trip', FAULT_OVERCURRENT_TRIP))
 
 
-def default_model_file() -> str:
-    """Path of ctamd_model's config/actuator.yaml (installed share dir, else source tree), or ''."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        p = Path(get_package_share_directory('ctamd_model')) / 'config' / 'actuator.yaml'
-        if p.is_file():
-            return str(p)
-    except Exception:   # not installed / no ament index: fall through
-        pass
-    import ctamd_model
-    p = Path(ctamd_model.__file__).resolve().parent.parent / 'config' / 'actuator.yaml'
-    return str(p) if p.is_file() else ''
-
-
-def load_suite(model_file: str = '') -> SuiteParams:
-    path = model_file or default_model_file()
-    return SuiteParams.from_yaml(path) if path else SuiteParams()
+__all__ = ['EngineSim', 'Measurement', 'ImpactEvent', 'TrueState', 'Energy', 'default_model_file', 'load_suite']
 
 
 @dataclass(slots=True)
@@ -141,7 +128,9 @@ class EngineSim:
                            viscous=cfg['friction.viscous'], coulomb=cfg['friction.coulomb'],
                            coulomb_smoothing=cfg['friction.coulomb_smoothing'],
                            gas_force_peak=cfg['gas.force_peak'], gas_decay=cfg['gas.decay'])
-        self.backend = self._choose_backend(cfg['backend'])
+        self.stepper = make_stepper(cfg['backend'], self.plant, self.drive, self.dt, self.substeps,
+                                    self._check_trip)
+        self.backend = self.stepper.name
         self.sensors = Sensors(n, cfg['sensors.encoder_bits'], cfg['sensors.current_noise'],
                                cfg['sensors.measure_velocity'], cfg['sensors.seed'])
         self.gas = GasTiming(self.layout.is_exhaust, self.layout.firing_tdc_deg,
@@ -156,37 +145,6 @@ class EngineSim:
                 if nm not in self._names_index:
                     raise ParameterError(f'sim config {key}: unknown valve {nm!r}')
         self.reset()
-
-    def _choose_backend(self, want):
-        from . import _kernel
-        ok = _kernel.available() and self.plant.fast
-        if want == 'numba' and not ok:
-            raise ParameterError('sim config backend: numba requested but ' + (
-                'numba is not installed' if not _kernel.available() else
-                'only the sinusoidal torque shapes are compiled'))
-        self._kmeasure = None
-        if want == 'numpy' or not ok:
-            return 'numpy'
-        pl = self.plant
-        self._kP = np.array([pl.pp, pl.kt, pl.kc2, pl.R, pl.invL, pl.invJ, pl.visc, pl.coul, pl.inv_ws,
-                             pl.gasA, pl.inv_tau])
-        n = self.n_valves
-        self._kev = np.zeros(n, dtype=bool)
-        self._kq = np.zeros(n)
-        self._kw = np.zeros(n)
-        self._kzeros = np.zeros(n)
-        self._kones = np.ones(n)
-        self._kV2 = None
-        from ._kernel import STATUS_DONE, STATUS_EVENTS, drive_zoh, measure, run_substeps
-        assert (STATUS_DONE, STATUS_EVENTS) == (0, 1)
-        self._kmeasure, self._kdrive, self._krun = measure, drive_zoh, run_substeps   # no per-step imports
-        self._kdargs = None
-        z = np.zeros(1)
-        run_substeps(0, 0, 0.0, 1e-6, z.copy(), z.copy(), z.copy(), np.zeros((0, 1)), np.zeros((0, 1)),
-                     np.zeros((0, 1)), z, np.ones(1), np.full(1, -np.inf), np.ones(1), np.zeros(1, np.int8),
-                     np.zeros(1, bool), np.zeros(1, bool), 1.0, self._kP, -1.0, 1.0, np.zeros(1, bool),
-                     z.copy(), z.copy(), z.copy())
-        return 'numba'
 
     @classmethod
     def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str | None = None) -> 'EngineSim':
@@ -310,8 +268,7 @@ class EngineSim:
         was_tripped = f.tripped.copy()
         f.set(idx, code)
         self.plant.set_stuck(f.stuck)
-        if f.open_circuit.any():
-            self.plant.I = np.where(f.open_circuit, 0.0, self.plant.I)
+        self.plant.open_coils(f.open_circuit)
         untripped = was_tripped & ~f.tripped
         if untripped.any():
             self.drive.s[untripped] = self.drive.sign
@@ -321,16 +278,6 @@ class EngineSim:
         self._codes = f.codes()
 
     # -- stepping ------------------------------------------------------------
-    def _load_seats(self, armed):
-        """gas.loads_seat: a closed exhaust valve inside its window carries the full gas force
-        (gas_t0 = +inf, see Plant) until it leaves the seat; outside the window it carries none."""
-        plant = self.plant
-        held = armed & (plant.latched == SEAT)
-        g = plant.gas_t0
-        if held.any() or np.any(g == np.inf):
-            plant.gas_t0 = np.where(held, np.inf, np.where(g == np.inf, -np.inf, g))
-            plant.gas_any = bool(np.any(plant.gas_t0 > -np.inf))
-
     def step(self, voltage) -> Measurement:
         """Integrate from step k to k+1 with ``voltage`` (V per valve) held over the step.
 
@@ -338,170 +285,54 @@ class EngineSim:
         apply (counted in ``counters['clamped_commands']``).  Returns the
         Measurement of step k+1 (also ``self.measurement``).
         """
-        drive, plant, f = self.drive, self.plant, self.faults
-        dt, nsub = self.dt, self.substeps
-        h = dt / nsub
-        t0 = self.step_index * dt
+        plant, f = self.plant, self.faults
+        t0 = self.step_index * self.dt
         if self.gas_enabled:
             armed, cyc = self.gas.window(self.crank.angle_total_deg)
-            plant.gas_armed = armed
-            if self.gas_loads_seat:
-                self._load_seats(armed)
-        tripped, oc = f.tripped, f.open_circuit
-        any_oc = bool(oc.any())
-        cond = (~oc).astype(float) if any_oc else None
-        pwm = drive.pwm
-        limit = drive.current_limit
-        if self.backend == 'numba' and not pwm:
-            V = self._step_compiled_zoh(voltage, oc, cond, t0, h, nsub, limit)
-        elif self.backend == 'numba':
-            v, nclamp = drive.sanitize(voltage)
+            plant.arm_gas(armed, self.gas_loads_seat)
+        self._applied, nclamp = self.stepper.step(voltage, t0, f.tripped, f.open_circuit)
+        if nclamp:
             self.counters['clamped_commands'] += nclamp
-            V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
-            V = self._step_compiled(v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit)
-        else:
-            v, nclamp = drive.sanitize(voltage)
-            self.counters['clamped_commands'] += nclamp
-            V, cb, cc, sig = drive.outputs(v, tripped, oc, t0, dt, nsub)
-            for j in range(nsub):
-                if pwm:
-                    plant.substep(t0 + j * h, h, V[j], cb[j], None if cc is None else cc[j], sig, cond)
-                else:
-                    plant.substep(t0 + j * h, h, V, cb, cc, sig, cond)
-                new = self._trip_check(limit, oc)
-                if new is not None:
-                    V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, dt, nsub)
-        self._applied = V.mean(axis=0) if pwm else V
-        self.crank.step(dt)
+        self.crank.step(self.dt)
         self.step_index += 1
         if self.gas_enabled:
-            started = (plant.gas_t0 >= t0) & np.isfinite(plant.gas_t0)
+            started = plant.gas_started_since(t0)
             if started.any():
                 self.gas.fired_cycle = np.where(started, cyc, self.gas.fired_cycle)
-            if plant.gas_any and np.all((self.time - plant.gas_t0) * plant.inv_tau > 40.0):
-                plant.gas_t0 = np.full(self.n_valves, -np.inf)
-                plant.gas_any = False
+            plant.expire_gas(self.time)
         if plant.impacts:
             self._log_impacts()
-        if self.backend != 'numba':      # (the compiled measure() does this itself)
-            x = (plant.th - plant.th_seat) * (1.0 / (plant.th_stop - plant.th_seat))
-            band = self.config['contact.bounce_band']
-            self._armed_seat |= x > band
-            self._armed_stop |= x < 1.0 - band
         self._measurement = self._measure()
         return self._measurement
 
-    def _trip_check(self, limit, oc):
-        """Over-current: trip (de-energise) every valve above the limit; returns the new mask or None."""
+    def _check_trip(self) -> bool:
+        """Over-current: trip (de-energise) every valve above the limit; True if any tripped now."""
         absI = np.abs(self.plant.I)
+        limit = self.drive.current_limit
         if absI.max() <= limit:
-            return None
+            return False
         f = self.faults
-        new = (absI > limit) & ~f.tripped & ~oc
+        new = (absI > limit) & ~f.tripped & ~f.open_circuit
         if not new.any():
-            return None
+            return False
         self.counters['overcurrent_trips'] += int(np.count_nonzero(new))
         f.masks[FAULT_OVERCURRENT_TRIP] |= new
         self.drive.trip(new, self.plant.I)
         self._codes = f.codes()
-        return new
-
-    def _kernel_loop(self, arrays, sig, cond, cond_a, t0, h, nsub, limit, oc, retrip):
-        """Run the compiled sub-steps; located events and over-current trips go back through
-        Python.  ``retrip()`` gives new (V2, cb2, cc2, sig_a, sig) after a trip.  Returns V2."""
-        run_substeps, STATUS_DONE, STATUS_EVENTS = self._krun, 0, 1
-        plant, f = self.plant, self.faults
-        V2, cb2, cc2, sig_a = arrays
-        ev, q, w = self._kev, self._kq, self._kw
-        j = 0
-        while j < nsub:
-            j, status = run_substeps(j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a,
-                                     plant.gas_t0, plant.free, plant.latched, plant.stuck, f.tripped, limit,
-                                     self._kP, plant.th_seat, plant.th_stop, ev, plant.e_ohmic, plant.e_bus,
-                                     plant.e_clamp)
-            if status == STATUS_DONE:
-                break
-            if status == STATUS_EVENTS:
-                t = t0 + j * h
-                for i in np.flatnonzero(ev).tolist():
-                    plant._resolve(i, t, h, plant.th, plant.om, plant.I, q, w, V2[j], sig, cond)
-                    plant.e_ohmic[i] += plant.R * w[i]
-                    plant.e_bus[i] += cb2[j, i] * q[i]
-                    plant.e_clamp[i] += cc2[j, i] * q[i]
-            if self._trip_check(limit, oc) is not None:     # STATUS_CHECK_TRIP, or after events
-                V2, cb2, cc2, sig_a, sig = retrip()
-            j += 1
-        return V2
-
-    def _step_compiled_zoh(self, voltage, oc, cond, t0, h, nsub, limit):
-        """numba backend, averaged voltage: drive and sub-steps compiled, events/trips in Python."""
-        drive_zoh = self._kdrive
-        drive, f = self.drive, self.faults
-        n = self.n_valves
-        v = np.ascontiguousarray(voltage, dtype=np.float64)
-        if v.shape != (n,):
-            raise ValueError(f'voltage must have shape ({n},), got {v.shape}')
-        if self._kV2 is None or self._kV2.shape[0] != nsub:
-            self._kV2, self._kcb2, self._kcc2 = np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n))
-            self._ksig = np.empty(n)
-            self._kdargs = None
-        V2, cb2, cc2, sig_a = self._kV2, self._kcb2, self._kcc2, self._ksig
-        dargs = self._kdargs
-        if dargs is None or dargs[1] is not f.tripped or dargs[2] is not oc:
-            dargs = self._kdargs = (drive.s, f.tripped, oc, drive.sign, drive.lo, drive.hi, drive.single,
-                                    drive.unipolar, drive.vbus, drive.vclamp, drive.OVER_RANGE_TOL * drive.vbus,
-                                    V2, cb2, cc2, sig_a)
-        nclamp = drive_zoh(v, *dargs)
-        if nclamp:
-            self.counters['clamped_commands'] += nclamp
-        cond_a = self._kones if cond is None else cond
-        sig = sig_a if (drive.unipolar or f.tripped.any()) else None
-
-        def retrip():   # an over-current trip changed the drive: recompute its outputs
-            arrays = (np.empty((nsub, n)), np.empty((nsub, n)), np.empty((nsub, n)), np.empty(n))
-            drive_zoh(v, *dargs[:11], *arrays)
-            return (*arrays, arrays[3])
-
-        V2 = self._kernel_loop((V2, cb2, cc2, sig_a), sig, cond, cond_a, t0, h, nsub, limit, oc, retrip)
-        return V2[0].copy()
-
-    def _step_compiled(self, v, V, cb, cc, sig, cond, oc, t0, h, nsub, limit):
-        """The numba backend's sub-step loop; events and trips go back through Python."""
-        drive, f = self.drive, self.faults
-        n = self.n_valves
-
-        def rows(a, fill):
-            out = np.empty((nsub, n))
-            out[:] = fill if a is None else a
-            return out
-
-        V2, cb2, cc2 = rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0)
-        sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
-        cond_a = self._kones if cond is None else cond
-        out = {'V': V}
-
-        def retrip():   # an over-current trip changed the drive: recompute its outputs
-            V, cb, cc, sig = drive.outputs(v, f.tripped, oc, t0, self.dt, nsub)
-            out['V'] = V
-            sig_a = self._kzeros if sig is None else np.ascontiguousarray(sig, dtype=float)
-            return rows(V, 0.0), rows(cb, 0.0), rows(cc, 0.0), sig_a, sig
-
-        self._kernel_loop((V2, cb2, cc2, sig_a), sig, cond, cond_a, t0, h, nsub, limit, oc, retrip)
-        return out['V']
+        return True
 
     def run(self, voltages) -> list:
         """Step through a (steps, n_valves) voltage array; returns the Measurements."""
         return [self.step(v) for v in np.asarray(voltages, dtype=float)]
 
     def _log_impacts(self):
-        r = self.params.r
         names = self.layout.names
         k = self.step_index - 1
         # copy on write: earlier Measurements keep their own snapshot
         self.last_landing_velocity = self.last_landing_velocity.copy()
         self.landing_count = self.landing_count.copy()
         for (t, i, side, omc) in self.plant.impacts:
-            vel = abs(r * omc)
+            vel = float(landing_velocity(self.params, omc))
             armed = self._armed_seat if side == SEAT else self._armed_stop
             landing = bool(armed[i])
             if landing:
@@ -513,20 +344,11 @@ class EngineSim:
         self.plant.impacts.clear()
 
     def _measure(self) -> Measurement:
-        pl, se, p = self.plant, self.sensors, self.params
-        if self.backend == 'numba' and self._kmeasure is not None:
-            th, om, cur, lift, seated, at_stop = self._kmeasure(
-                pl.th, pl.om, pl.I, pl.latched, se.q, p.r, pl.th_seat, pl.th_stop,
-                self.config['contact.bounce_band'], se.measure_velocity, self._armed_seat, self._armed_stop)
-            if se.sigma:
-                cur = se.current(cur)
-        else:
-            th = se.theta(pl.th)
-            om = se.omega(pl.om)
-            cur = se.current(pl.I)
-            lift = p.r * (th - p.theta_m_seat)
-            seated = pl.latched == SEAT
-            at_stop = pl.latched == STOP
+        se = self.sensors
+        th, om, cur, lift, seated, at_stop = self.stepper.measure(
+            se, self.config['contact.bounce_band'], self._armed_seat, self._armed_stop)
+        if se.sigma:
+            cur = se.current(cur)
         drop = self.faults.dropout
         if self._prev is not None and drop.any():
             pv = self._prev

@@ -5,7 +5,9 @@ States per valve (numpy arrays of shape (n,)): θm (rad), ωm (rad/s), I (A):
     J_eq·θ̈m = Kc·f_c(θe) + Kt·f_e(θe)·I + T_d          (T_d: friction, gas force)
     L·dI/dt  = V − R·I − Kt·f_e(θe)·θ̇m
 
-(identical to ctamd_model.state_derivative; test_plant checks that).
+(ctamd_model.equations: the one right-hand side and RK4 sub-step, whose numpy
+face this class calls with arrays and whose compiled face the numba backend
+and the event integrator below run).
 
 **Integrator.**  One control step dt (default 50 µs) is split into a fixed
 number of classic RK4 sub-steps (default 4, h = 12.5 µs), with the voltage held
@@ -16,10 +18,12 @@ mechanical period ≈ 6.6 ms, the fastest electrical-angle rate ≈ 1000 rad/s
 stroke and, with no stiff contact spring, stable with a large margin; a
 variable-step solver (solve_ivp) per control step would cost ~1000× more.
 Everything is vectorised across valves: one numpy call serves all of them.
+The numba backend (ctamd_sim.stepper) runs the same sub-step compiled and uses
+only this class's public state and methods.
 
 **Contacts** (seat θm,seat and open stop θm,stop, ±92° el by default) are events,
 not springs: a sub-step whose end lies beyond a contact is re-integrated from
-its start with a partial RK4 step τ found by Newton's method on θ(τ) = θ_c, so
+its start with a partial RK4 step τ found by regula falsi on θ(τ) = θ_c, so
 the impact happens at the contact exactly.  The velocity there (the velocity
 just before contact) is recorded as the impact velocity; the valve rebounds
 with −e·ω and latches (ω = 0, θ = θ_c) once the rebound is slower than
@@ -44,33 +48,41 @@ import math
 
 import numpy as np
 
-from ctamd_model import ActuatorParams
+from ctamd_model import ActuatorParams, TorqueMaps
+from ctamd_model import equations as eq
+
+from . import _kernel
 
 SEAT, FREE, STOP = -1, 0, 1
 MAX_EVENTS_PER_SUBSTEP = 16
 
 
 class Plant:
+    """Public state (arrays per valve, integrated in place by the steppers): ``th``, ``om``,
+    ``I``, ``latched`` (SEAT/FREE/STOP), ``stuck``, ``free`` (1.0 where the acceleration acts),
+    ``gas_t0``; energies ``e_ohmic``, ``e_bus``, ``e_clamp``; the packed parameters ``P``."""
+
     def __init__(self, p: ActuatorParams, n: int, *, restitution=0.0, latch_velocity=2e-3,
                  viscous=0.0, coulomb=0.0, coulomb_smoothing=0.5, gas_force_peak=0.0, gas_decay=3e-4):
         self.p = p
         self.n = n
-        self.pp = float(p.pole_pairs)
-        cs, es = p.cogging_shape, p.electrical_shape
-        self.fast = (cs.kind == 'sinusoidal' and es.kind == 'sinusoidal' and cs.order == 2 and es.order == 1)
-        self.kc2 = 2.0 * p.Kc * float(cs.sign)     # Kc·sign·sin2x = kc2·sin x·cos x
-        self.kt = p.Kt * float(es.sign)
-        self.Kc, self.Kt = p.Kc, p.Kt
-        self.cs, self.es = cs, es
-        self.R, self.invL, self.invJ = p.R, 1.0 / p.L, 1.0 / p.J_eq
+        self.P = eq.pack(p, viscous=viscous, coulomb=coulomb, coulomb_smoothing=coulomb_smoothing,
+                         gas_force_peak=gas_force_peak, gas_decay=gas_decay)
+        self._Pv = tuple(self.P.tolist())     # the same pack as floats: cheaper to index in numpy code
+        maps = TorqueMaps(p, self.P)
+        self.fast = maps.fast                 # sinusoid shapes: the compiled equations apply
+        self.maps = maps.shapes               # else the shapes' numpy maps (None on the fast path)
+        self.R = p.R
+        self.inv_tau = self.P[eq.P_INV_TAU]
+        self.gasA = self.P[eq.P_GAS]
         self.th_seat, self.th_stop = p.theta_m_seat, p.theta_m_stop
         self.e = float(restitution)
         self.latch_omega = float(latch_velocity) / p.r
-        self.visc = float(viscous)
-        self.coul = float(coulomb)
-        self.inv_ws = 1.0 / float(coulomb_smoothing)
-        self.gasA = float(gas_force_peak) * p.r     # N → N·m at the rotor
-        self.inv_tau = 1.0 / float(gas_decay)
+        self.compiled = self.fast and _kernel.available()
+        if self.compiled:
+            self._rk4_1, self._accel_1 = _kernel.rk4_scalar, _kernel.acceleration_scalar
+        else:
+            self._rk4_1, self._accel_1 = self._rk4_py, self._accel_py
         self.th = np.zeros(n)
         self.om = np.zeros(n)
         self.I = np.zeros(n)
@@ -135,60 +147,39 @@ class Plant:
                                     np.where(freed & (self.th >= self.th_stop), STOP, self.latched)).astype(np.int8)
         self._update_free()
 
+    def open_coils(self, mask):
+        """An open coil carries no current."""
+        if np.any(mask):
+            self.I = np.where(mask, 0.0, self.I)
+
+    # -- exhaust gas force ------------------------------------------------------
+    def arm_gas(self, armed, loads_seat):
+        """``armed``: valves whose blow-down may start now (leaving the seat starts it).  With
+        ``loads_seat`` a closed armed valve carries the full force on its seat (gas_t0 = +inf)
+        until it leaves; outside the window it carries none."""
+        self.gas_armed = armed
+        if not loads_seat:
+            return
+        held = armed & (self.latched == SEAT)
+        g = self.gas_t0
+        if held.any() or np.any(g == np.inf):
+            self.gas_t0 = np.where(held, np.inf, np.where(g == np.inf, -np.inf, g))
+            self.gas_any = bool(np.any(self.gas_t0 > -np.inf))
+
+    def gas_started_since(self, t0):
+        """Mask of valves whose blow-down started at or after t0."""
+        return (self.gas_t0 >= t0) & np.isfinite(self.gas_t0)
+
+    def expire_gas(self, t):
+        """Forget the gas forces once every one has decayed by e^-40 (saves the exp per stage)."""
+        if self.gas_any and np.all((t - self.gas_t0) * self.inv_tau > 40.0):
+            self.gas_t0 = np.full(self.n, -np.inf)
+            self.gas_any = False
+
     # -- dynamics ------------------------------------------------------------
     def _f(self, th, om, I, V, t, sig, cond, gas_t0):
         """Raw angular acceleration (not masked by contacts) and dI/dt."""
-        x = self.pp * th
-        if self.fast:
-            s = np.sin(x)
-            k = self.kt * s
-            tq = self.kc2 * s * np.cos(x) + k * I
-        else:
-            k = self.Kt * self.es(x)
-            tq = self.Kc * self.cs(x) + k * I
-        if self.visc:
-            tq = tq - self.visc * om
-        if self.coul:
-            tq = tq - self.coul * np.tanh(om * self.inv_ws)
-        if gas_t0 is not None:
-            # gas_t0 = +inf: the closed valve in the blow-down window, the seat carries the full force
-            tq = tq - self.gasA * np.exp(np.minimum(gas_t0 - t, 0.0) * self.inv_tau)
-        di = (V - self.R * I - k * om) * self.invL
-        if sig is not None:
-            # blocked only once the current *is* zero (a state set by projection or by a
-            # located zero-crossing event); a stage value past zero is the smooth
-            # continuation, and the crossing is then located by the event integrator
-            di = np.where((I == 0.0) & (sig * di < 0.0), 0.0, di)
-        if cond is not None:
-            di = di * cond
-        return tq * self.invJ, di
-
-    def _rk4(self, th, om, I, t, h, free, V, sig, cond, gas_t0, a1=None, d1=None):
-        """One RK4 step of length h; returns (θ, ω, I, ∫I dt, ∫I² dt)."""
-        f = self._f
-        hh = 0.5 * h
-        if a1 is None:
-            a1, d1 = f(th, om, I, V, t, sig, cond, gas_t0)
-            a1 = a1 * free
-        om2 = om + hh * a1
-        I2 = I + hh * d1
-        a2, d2 = f(th + hh * om, om2, I2, V, t + hh, sig, cond, gas_t0)
-        a2 = a2 * free
-        om3 = om + hh * a2
-        I3 = I + hh * d2
-        a3, d3 = f(th + hh * om2, om3, I3, V, t + hh, sig, cond, gas_t0)
-        a3 = a3 * free
-        om4 = om + h * a3
-        I4 = I + h * d3
-        a4, d4 = f(th + h * om3, om4, I4, V, t + h, sig, cond, gas_t0)
-        a4 = a4 * free
-        h6 = h / 6.0
-        thn = th + h6 * (om + 2.0 * (om2 + om3) + om4)
-        omn = om + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-        In = I + h6 * (d1 + 2.0 * (d2 + d3) + d4)
-        q = h6 * (I + 2.0 * (I2 + I3) + I4)
-        w = h6 * (I * I + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
-        return thn, omn, In, q, w
+        return eq.rhs(th, om, I, V, t, gas_t0, sig, cond, None, self._Pv, self.maps)
 
     def substep(self, t, h, V, cbus, cclamp=None, sig=None, cond=None):
         """Advance every valve by h from time t with the drive's V (and power coefficients).
@@ -196,8 +187,8 @@ class Plant:
         sig: one-sign constraint per valve or None; cond: 0/1 conduction mask
         (0 = open coil) or None.  Valves with an event inside the sub-step
         (contact, release from a contact, a one-sign current reaching zero) are
-        re-integrated by the scalar event integrator :meth:`_resolve`, which
-        locates each event in time, so no event is quantised to the sub-step.
+        re-integrated by the scalar event integrator, which locates each event in
+        time, so no event is quantised to the sub-step.
         """
         gas_t0 = self.gas_t0 if self.gas_any else None
         th, om, I = self.th, self.om, self.I
@@ -207,8 +198,8 @@ class Plant:
         else:
             a1, d1 = self._f(th, om, I, V, t, sig, cond, gas_t0)
         self._cache = None
-        free = self.free
-        thn, omn, In, q, w = self._rk4(th, om, I, t, h, free, V, sig, cond, gas_t0, a1 * free, d1)
+        thn, omn, In, q, w = eq.rk4_substep(th, om, I, V, t, h, self.free, sig, cond, gas_t0, self._Pv, self.maps,
+                                            a1, d1)
         ev = (thn < self.th_seat) | (thn > self.th_stop)
         if sig is not None:
             ev |= sig * In < 0.0
@@ -223,57 +214,34 @@ class Plant:
         if ev.any():
             self._cache = None
             for i in np.flatnonzero(ev).tolist():
-                self._resolve(i, t, h, thn, omn, In, q, w, V, sig, cond)
+                thn[i], omn[i], In[i], q[i], w[i] = self._event_step(i, t, h, V, sig, cond)
         self.th, self.om, self.I = thn, omn, In
         self.e_ohmic += self.R * w
         self.e_bus += cbus * q
         if cclamp is not None:
             self.e_clamp += cclamp * q
 
-    # -- the scalar event integrator (rare: a few events per valve per stroke) ----------
-    def _f1(self, th, om, I, V, t, sg, cd, g0):
-        """Scalar twin of :meth:`_f` (pure Python floats, for event location)."""
-        x = self.pp * th
-        if self.fast:
-            s = math.sin(x)
-            k = self.kt * s
-            tq = self.kc2 * s * math.cos(x) + k * I
-        else:
-            k = self.Kt * float(self.es(x))
-            tq = self.Kc * float(self.cs(x)) + k * I
-        if self.visc:
-            tq -= self.visc * om
-        if self.coul:
-            tq -= self.coul * math.tanh(om * self.inv_ws)
-        if g0 != -math.inf:
-            tq -= self.gasA * math.exp(min(g0 - t, 0.0) * self.inv_tau)
-        di = (V - self.R * I - k * om) * self.invL
-        if (sg and I == 0.0 and sg * di < 0.0) or not cd:
-            di = 0.0
-        return tq * self.invJ, di
+    def resolve_events(self, idx, t, h, V, sig, cond, cbus, cclamp):
+        """Integrate valves ``idx`` over [t, t+h] from their current state with the event
+        integrator and add their energies (V, cbus, cclamp: per valve over this sub-step)."""
+        for i in idx:
+            self.th[i], self.om[i], self.I[i], q, w = self._event_step(i, t, h, V, sig, cond)
+            self.e_ohmic[i] += self.R * w
+            self.e_bus[i] += cbus[i] * q
+            self.e_clamp[i] += cclamp[i] * q
 
-    def _rk4_1(self, th, om, I, t, h, fr, V, sg, cd, g0):
-        """Scalar RK4 step: (θ, ω, I unprojected, ∫I dt, ∫I² dt)."""
-        f = self._f1
-        hh = 0.5 * h
-        a1, d1 = f(th, om, I, V, t, sg, cd, g0)
-        a1 *= fr
-        om2, I2 = om + hh * a1, I + hh * d1
-        a2, d2 = f(th + hh * om, om2, I2, V, t + hh, sg, cd, g0)
-        a2 *= fr
-        om3, I3 = om + hh * a2, I + hh * d2
-        a3, d3 = f(th + hh * om2, om3, I3, V, t + hh, sg, cd, g0)
-        a3 *= fr
-        om4, I4 = om + h * a3, I + h * d3
-        a4, d4 = f(th + h * om3, om4, I4, V, t + h, sg, cd, g0)
-        a4 *= fr
-        h6 = h / 6.0
-        thn = th + h6 * (om + 2.0 * (om2 + om3) + om4)
-        omn = om + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-        In = I + h6 * (d1 + 2.0 * (d2 + d3) + d4)
-        q = h6 * (I + 2.0 * (I2 + I3) + I4)
-        w = h6 * (I * I + 2.0 * (I2 * I2 + I3 * I3) + I4 * I4)
-        return thn, omn, In, q, w
+    # -- the scalar event integrator (rare: a few events per valve per stroke) ----------
+    def _shape_maps_1(self, th):
+        k, tc = self.maps(th)
+        return float(k), float(tc)
+
+    def _rk4_py(self, th, om, I, V, t, h, fr, sg, cd, g0, P):
+        """Plain-Python face of the sub-step for one valve (table shapes, or no numba)."""
+        r = eq.rk4_step(th, om, I, V, t, h, fr, sg, cd, g0, P, self._shape_maps_1 if self.maps else None)
+        return tuple(float(x) for x in r)
+
+    def _accel_py(self, th, om, I, V, t, sg, cd, g0, P):
+        return float(eq.rhs(th, om, I, V, t, g0, sg, cd, None, P, self._shape_maps_1 if self.maps else None)[0])
 
     @staticmethod
     def _bracket(g, ga, b, gb):
@@ -308,8 +276,10 @@ class Plant:
             res_a = g(a)[1]
         return a, res_a
 
-    def _resolve(self, i, t, h, thn, omn, In, q, w, V, sig, cond):
-        """Re-integrate valve i over [t, t+h], stopping at each event in time order."""
+    def _event_step(self, i, t, h, V, sig, cond):
+        """Valve i over [t, t+h] from its current state, stopping at each event in time order;
+        returns (θ, ω, I, ∫I dt, ∫I² dt)."""
+        rk4, accel, P = self._rk4_1, self._accel_1, self.P
         Vi = float(V[i]) if np.ndim(V) else float(V)
         sg = 0.0 if sig is None else float(sig[i])
         cd = 1.0 if cond is None else float(cond[i])
@@ -322,7 +292,7 @@ class Plant:
         qt = wt = 0.0
         for _ in range(MAX_EVENTS_PER_SUBSTEP):
             fr = 1.0 if (mode == FREE and not stuck) else 0.0
-            step = self._rk4_1(th, om, I, tc, rem, fr, Vi, sg, cd, g0)
+            step = rk4(th, om, I, Vi, tc, rem, fr, sg, cd, g0, P)
             th1, om1, I1 = step[0], step[1], step[2]
             cands = []
             if fr and (th1 < seat or th1 > stop):
@@ -330,22 +300,22 @@ class Plant:
                 sgn = 1.0 if th1 < seat else -1.0
 
                 def g_contact(tau, c_th=c_th, sgn=sgn):
-                    r = self._rk4_1(th, om, I, tc, tau, fr, Vi, sg, cd, g0)
+                    r = rk4(th, om, I, Vi, tc, tau, fr, sg, cd, g0, P)
                     return sgn * (r[0] - c_th), r
                 cands.append(('contact', g_contact, sgn * (th - c_th), sgn * (th1 - c_th)))
             if sg and sg * I > 0.0 and sg * I1 < 0.0:
                 def g_izero(tau):
-                    r = self._rk4_1(th, om, I, tc, tau, fr, Vi, sg, cd, g0)
+                    r = rk4(th, om, I, Vi, tc, tau, fr, sg, cd, g0, P)
                     return sg * r[2], r
                 cands.append(('izero', g_izero, sg * I, sg * I1))
             if mode != FREE and not stuck:
                 def g_release(tau):
-                    r = self._rk4_1(th, om, I, tc, tau, 0.0, Vi, sg, cd, g0)
+                    r = rk4(th, om, I, Vi, tc, tau, 0.0, sg, cd, g0, P)
                     Ir = r[2] if not sg or sg * r[2] >= 0.0 else 0.0
-                    return mode * self._f1(th, om, Ir, Vi, tc + tau, sg, cd, g0)[0], r
-                g_start = mode * self._f1(th, om, I, Vi, tc, sg, cd, g0)[0]
+                    return mode * accel(th, om, Ir, Vi, tc + tau, sg, cd, g0, P), r
+                g_start = mode * accel(th, om, I, Vi, tc, sg, cd, g0, P)
                 I1p = I1 if not sg or sg * I1 >= 0.0 else 0.0
-                g_end = mode * self._f1(th, om, I1p, Vi, tc + rem, sg, cd, g0)[0]
+                g_end = mode * accel(th, om, I1p, Vi, tc + rem, sg, cd, g0, P)
                 if g_start < 0.0 or g_end < 0.0:
                     cands.append(('release', g_release, g_start, g_end))
             if not cands:
@@ -390,11 +360,11 @@ class Plant:
                 break
         if sg and sg * I < 0.0:
             I = 0.0
-        thn[i], omn[i], In[i], q[i], w[i] = th, om, I, qt, wt
         if mode != int(self.latched[i]):
             self.latched[i] = mode
             self.free[i] = 1.0 if (mode == FREE and not stuck) else 0.0
             self.any_latched = bool((self.latched != FREE).any())
+        return th, om, I, qt, wt
 
     # -- diagnostics -----------------------------------------------------------
     def mechanical_energy(self):
@@ -403,4 +373,5 @@ class Plant:
         return mechanical_energy(self.p, self.th, self.om)
 
     def magnetic_energy(self):
-        return 0.5 * self.p.L * self.I ** 2
+        from ctamd_model import magnetic_energy
+        return magnetic_energy(self.p, self.I)
