@@ -5,9 +5,10 @@
 
 Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
-callback (ActuatorState message in → ActuatorCommand published) when rclpy
-and ctamd_interfaces are importable (source scripts/env.sh).  Plans are the
-planner's Nelder–Mead plans at 6000 rpm (cached like the driver tests').
+callback (ActuatorState message in → ActuatorCommand published).  Run it
+after `source scripts/env.sh` (the core takes its constants from the built
+ctamd_interfaces).  Plans are the planner's Nelder–Mead plans at 6000 rpm
+(cached like the driver tests').
 """
 import argparse
 import os
@@ -73,6 +74,7 @@ def bench_node(sim_names, steps):
     ts = []
     try:
         node._make_core(list(sim.valve_names))
+        node.lockstep.wait_for_subscribers = 0  # no sim subscribes here: answer from the first state
         for p in _plans():
             node.core.add_plan(p)
         sent = []

@@ -1,4 +1,4 @@
-"""CTAMD actuator physics: numpy/scipy (numba where installed), no rclpy.
+"""CTAMD actuator physics: numpy/scipy (numba where installed), no rclpy.  See docs/design.md, part 1.
 
 The one home of every equation of the suite: parameters and the model loader,
 torque maps, the right-hand side and the RK4 sub-step (:mod:`.equations`, one

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .params import SuiteParams
+from .params import ActuatorParams, DriveParams, SuiteParams, ValveLimits
 from .shapes import ParameterError
 
+SECTIONS = {'actuator': ActuatorParams, 'drive': DriveParams, 'limits': ValveLimits}
 SHIPPED = Path(__file__).resolve().parent.parent / 'config' / 'actuator.yaml'
 
 
@@ -56,7 +57,13 @@ def load_suite(model_file: str = '', overrides: dict | None = None) -> SuitePara
         return suite
     if not isinstance(overrides, dict):
         raise ParameterError(f'model overrides must be a mapping, got {type(overrides).__name__}')
-    try:
-        return SuiteParams.from_dict(_merge(suite.to_dict(), overrides, ''))
-    except ParameterError as e:
-        raise ParameterError(f'model overrides: {e}') from e
+    merged = _merge(suite.to_dict(), overrides, '')
+    parts = {}
+    for section, cls in SECTIONS.items():
+        try:
+            parts[section] = cls.from_dict(merged.pop(section))
+        except ParameterError as e:
+            raise ParameterError(f'model override {section}: {e}') from None
+    if merged:
+        raise ParameterError(f'model override: unknown sections {sorted(merged)}; known: {sorted(SECTIONS)}')
+    return SuiteParams(**parts)
