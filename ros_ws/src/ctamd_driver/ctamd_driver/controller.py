@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ctamd_model import ActuatorParams, DriveParams
+from ctamd_model import equations as eq
 
 from .fastmodel import FastModel
 
@@ -125,8 +126,8 @@ class TrackingController:
         if ff_didt is not None:
             v_un = v_un + fm.L * ff_didt
         # one-step current guard: the voltage may not drive |I| beyond current_guard·limit
-        # within the next step (predicted with the coil model), whatever the references say
-        base = fm.R * current_meas + kf_hat * omega_hat
+        # within the next step (the coil equation solved for V), whatever the references say
+        base = eq.coil_voltage(kf_hat, omega_hat, current_meas, 0.0, fm.Pv)     # holds the current
         lo = base + (fm.L / self.dt) * (-self.i_guard - current_meas)
         hi = base + (fm.L / self.dt) * (self.i_guard - current_meas)
         v = np.clip(np.clip(v_un, lo, hi), -self.v_max, self.v_max)

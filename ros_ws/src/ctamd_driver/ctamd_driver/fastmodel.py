@@ -1,23 +1,23 @@
-"""The actuator model's torque maps with cached constants (hot path of the control loop).
+"""The actuator model's torque maps and constants for the control loop (hot path).
 
-For the default sinusoidal shapes (cogging order 2, electrical order 1) one
-sin and one cos serve both maps; any other shape falls back to ctamd_model.
+A face of ctamd_model: the maps are ctamd_model.TorqueMaps (the sinusoid fast
+path — one sin and one cos for both maps — or the shapes of any other model),
+the equations' parameter pack is ``P``, lift is ctamd_model's.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ctamd_model import ActuatorParams
+from ctamd_model import ActuatorParams, TorqueMaps
+from ctamd_model.kinematics import lift_of
 
 
 class FastModel:
     def __init__(self, p: ActuatorParams):
         self.p = p
-        self.pp = float(p.pole_pairs)
-        cs, es = p.cogging_shape, p.electrical_shape
-        self.fast = cs.kind == 'sinusoidal' and es.kind == 'sinusoidal' and cs.order == 2 and es.order == 1
-        self.kc2 = 2.0 * p.Kc * float(cs.sign)
-        self.kt = p.Kt * float(es.sign)
+        self.torque_maps = TorqueMaps(p)
+        self.Pv = self.torque_maps.Pv          # the equations' parameter pack (floats)
+        self.fast = self.torque_maps.fast
         self.Kt, self.Kc, self.R, self.L, self.J = p.Kt, p.Kc, p.R, p.L, p.J_eq
         self.r = p.r
         self.seat, self.stop = p.theta_m_seat, p.theta_m_stop
@@ -25,20 +25,13 @@ class FastModel:
 
     def maps(self, theta_m):
         """(k_f = Kt·f_e, T_c) at θm."""
-        x = self.pp * theta_m
-        if self.fast:
-            s = np.sin(x)
-            return self.kt * s, self.kc2 * s * np.cos(x)
-        p = self.p
-        return p.Kt * p.electrical_shape(x), p.Kc * p.cogging_shape(x)
+        return self.torque_maps(theta_m)
 
     def kf(self, theta_m):
-        if self.fast:
-            return self.kt * np.sin(self.pp * theta_m)
-        return self.p.Kt * self.p.electrical_shape(self.pp * theta_m)
+        return self.torque_maps.kf(theta_m)
 
     def lift(self, theta_m):
-        return self.r * (theta_m - self.seat)
+        return lift_of(theta_m, self.r, self.seat)
 
 
 def finite_or(x, fill=0.0):

@@ -13,6 +13,9 @@ and corrects with the encoder only through gains chosen for a bandwidth:
                  step with the electrical model and the applied voltage
     correct e = θ_meas − θ⁻;  (θ, ω, d) += (l₁, l₂, l₃)·e
 
+The predictor's acceleration and dI/dt are ctamd_model's equations (one right-
+hand side for the suite: :mod:`ctamd_model.equations`, numpy face).
+
 The gains are the current-estimator (predict, then correct) gains of the
 linearised double integrator + constant disturbance, placed by Ackermann's
 formula at z = exp(−ω_o·dt·{1, 1.1, 1.2}) (a slightly split triple pole at the
@@ -32,6 +35,7 @@ import math
 import numpy as np
 
 from ctamd_model import ActuatorParams
+from ctamd_model import equations as eq
 
 from .fastmodel import FastModel
 
@@ -111,11 +115,10 @@ class StateObserver:
             self.initialised |= fresh
         # predict over the step that just ended, with the previous current and the applied voltage
         th, om, d, i0 = self.theta, self.omega, self.dist, self.current
-        kf0 = fm.kf(th)
-        didt = (v - fm.R * i0 - kf0 * om) * (1.0 / fm.L)
+        didt = eq.current_rate(fm.kf(th), om, i0, v, None, None, fm.Pv)
         i_avg = i0 + (0.5 * dt) * didt
         kf1, tc1 = fm.maps(th + (0.5 * dt) * om)
-        a = (tc1 + kf1 * i_avg + d) * (1.0 / self.J)
+        a = eq.acceleration(kf1, tc1, om, i_avg, 0.0, None, d, fm.Pv)
         th_p = th + om * dt + (0.5 * dt * dt) * a
         om_p = om + a * dt
         e = th_m - th_p if all_ok else np.where(ok, th_m - th_p, 0.0)

@@ -57,25 +57,26 @@ class TorqueMaps:
     def __init__(self, p: ActuatorParams, P: np.ndarray | None = None):
         self.p = p
         self.P = eq.pack(p) if P is None else P
+        self.Pv = tuple(self.P.tolist())      # the same as floats: cheaper to index in numpy code
         self.fast = eq.fast_path(p)
         self.shapes = None if self.fast else self._shape_maps
 
     def _shape_maps(self, theta_m):
-        x = self.P[eq.P_PP] * theta_m
+        x = self.Pv[eq.P_PP] * theta_m
         p = self.p
         return p.Kt * p.electrical_shape(x), p.Kc * p.cogging_shape(x)
 
     def __call__(self, theta_m):
         """(k_f, T_c) at θm."""
         if self.fast:
-            return eq.torque_maps(theta_m, self.P)
+            return eq.torque_maps(theta_m, self.Pv)
         return self._shape_maps(theta_m)
 
     def kf(self, theta_m):
         """k_f alone."""
         if self.fast:
-            return eq.torque_factor_fast(theta_m, self.P)
-        return self.p.Kt * self.p.electrical_shape(self.P[eq.P_PP] * theta_m)
+            return eq.torque_factor_fast(theta_m, self.Pv)
+        return self.p.Kt * self.p.electrical_shape(self.Pv[eq.P_PP] * theta_m)
 
 
 @functools.lru_cache(maxsize=32)
@@ -89,7 +90,7 @@ def state_derivative(p: ActuatorParams, theta_m, omega_m, current, voltage, dist
     m = torque_maps(p)
     th = np.asarray(theta_m, dtype=float)
     om = np.asarray(omega_m, dtype=float)
-    alpha, didt = eq.rhs(th, om, current, voltage, 0.0, None, None, None, disturbance_torque, m.P, m.shapes)
+    alpha, didt = eq.rhs(th, om, current, voltage, 0.0, None, None, None, disturbance_torque, m.Pv, m.shapes)
     return om, alpha, didt
 
 

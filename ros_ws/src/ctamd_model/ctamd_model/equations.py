@@ -31,8 +31,8 @@ if numba is not None:
     from numba.extending import overload
 
 # -- the parameter pack ---------------------------------------------------------
-(P_PP, P_KT, P_KC2, P_R, P_INV_L, P_INV_J, P_VISC, P_COUL, P_INV_WS, P_GAS, P_INV_TAU) = range(11)
-P_SIZE = 11
+(P_PP, P_KT, P_KC2, P_R, P_INV_L, P_INV_J, P_VISC, P_COUL, P_INV_WS, P_GAS, P_INV_TAU, P_L) = range(12)
+P_SIZE = 12
 
 
 def pack(p: ActuatorParams, mismatch: dict | None = None, *, viscous: float = 0.0, coulomb: float = 0.0,
@@ -59,6 +59,7 @@ def pack(p: ActuatorParams, mismatch: dict | None = None, *, viscous: float = 0.
     P[P_INV_WS] = 1.0 / float(coulomb_smoothing)
     P[P_GAS] = float(gas_force_peak) * p.r
     P[P_INV_TAU] = 1.0 / float(gas_decay)
+    P[P_L] = p.L
     return P
 
 
@@ -129,6 +130,13 @@ def current_rate(k, om, I, V, sg, cd, P):
     if cd is not None:
         di = di * cd
     return di
+
+
+@jitable
+def coil_voltage(k, om, I, v_ind, P):
+    """The coil equation solved for the voltage: V = R·I + k_f·ω + v_ind, v_ind = L·dI/dt
+    (the caller forms it: from a slope along a path, or a one-step change ΔI/dt)."""
+    return P[P_R] * I + k * om + v_ind
 
 
 @jitable

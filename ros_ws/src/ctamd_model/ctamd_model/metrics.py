@@ -100,10 +100,13 @@ class TransitionMetrics:
 def check_limits(m: TransitionMetrics, limits: TransitionLimits, slack: float) -> dict:
     """{name: relative excess} of every limited metric above limit·(1 + slack); empty = within.
 
-    A NaN metric or limit counts as a violation (excess NaN): not measured is not met."""
+    A NaN metric or limit counts as a violation (excess NaN): not measured is not met.  An
+    infinite limit is no limit."""
     out = {}
     for name in ('t_5_95', 'duration', 'landing_velocity'):
         v, lim = float(getattr(m, name)), float(getattr(limits, name))
+        if lim == math.inf:
+            continue
         if not (math.isfinite(v) and v <= lim * (1.0 + slack)):
             out[name] = v / lim - 1.0 if math.isfinite(v) and lim > 0 else math.nan
     return out

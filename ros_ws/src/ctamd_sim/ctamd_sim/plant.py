@@ -68,8 +68,8 @@ class Plant:
         self.n = n
         self.P = eq.pack(p, viscous=viscous, coulomb=coulomb, coulomb_smoothing=coulomb_smoothing,
                          gas_force_peak=gas_force_peak, gas_decay=gas_decay)
-        self._Pv = tuple(self.P.tolist())     # the same pack as floats: cheaper to index in numpy code
         maps = TorqueMaps(p, self.P)
+        self._Pv = maps.Pv                    # the same pack as floats: cheaper to index in numpy code
         self.fast = maps.fast                 # sinusoid shapes: the compiled equations apply
         self.maps = maps.shapes               # else the shapes' numpy maps (None on the fast path)
         self.R = p.R
