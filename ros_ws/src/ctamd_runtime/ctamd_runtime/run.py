@@ -12,7 +12,14 @@ cleaning up forces the exit (KeyboardInterrupt, code 130).
 
 Exit codes: 0 after a signal or when the node says it is finished, 2 for a
 configuration error (a one-line message, no traceback), 1 for a real crash
-(the traceback is printed).
+while the node is built or cleaned up (the traceback is printed).
+
+A callback's exception never ends the node: one hostile request (a
+``set_parameters`` with ParameterValue type 255 makes rclpy's own parameter
+service raise ValueError) must not stop a suite.  It is printed (the traceback
+the first time per kind, later ones as one line, thinning out), counted in
+:data:`callback_errors` (nodes put ``callback_errors.count`` in /diagnostics)
+and the executor goes on.
 
 Parameters: ``declare_schema(node, SCHEMA)`` declares one ROS parameter per
 entry of a :class:`ctamd_runtime.schema.Schema` (descriptor with type,
@@ -27,6 +34,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+import traceback
 from typing import Callable
 
 import rclpy
@@ -126,6 +134,31 @@ def watch_schema(node, schema: Schema, apply: Callable[[str, object], None]):
     return node.add_on_set_parameters_callback(on_set)
 
 
+class CallbackErrors:
+    """The exceptions callbacks raised: counted, printed without flooding, never fatal."""
+
+    def __init__(self):
+        self.count = 0
+        self.last = ''          # 'Type: message' of the latest one
+        self._kinds: set = set()
+
+    def record(self, name: str, exc: BaseException):
+        self.count += 1
+        self.last = f'{type(exc).__name__}: {exc}'
+        tb = traceback.extract_tb(exc.__traceback__)
+        kind = (type(exc), tb[-1].filename, tb[-1].lineno) if tb else (type(exc),)
+        first = kind not in self._kinds
+        self._kinds.add(kind)
+        if first or self.count & (self.count - 1) == 0:     # new kinds, then at counts 2, 4, 8, ...
+            text = ''.join(traceback.format_exception(exc)) if first else self.last + '\n'
+            print(f'[{name}] a callback raised; the node goes on (callback errors: {self.count}):\n{text}',
+                  end='', file=sys.stderr, flush=True)
+
+
+callback_errors = CallbackErrors()
+"""This process's callback exceptions (one node per process): ``count`` and ``last``."""
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by the node); a second signal raises KeyboardInterrupt."""
 
@@ -169,7 +202,12 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
         executor = make_executor(node) if make_executor else SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not (finished and finished(node)):
-            executor.spin_once(timeout_sec=SLICE_S)
+            try:
+                executor.spin_once(timeout_sec=SLICE_S)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                raise
+            except Exception as e:      # a callback's exception: the node goes on
+                callback_errors.record(name, e)
     except ExternalShutdownException:
         pass                      # someone shut the context down: a requested stop
     except KeyboardInterrupt:

@@ -4,7 +4,7 @@ import sys
 from rclpy.node import Node
 from std_msgs.msg import UInt64
 
-from ctamd_runtime.run import run_node
+from ctamd_runtime.run import callback_errors, run_node
 
 
 class Busy(Node):
@@ -12,6 +12,8 @@ class Busy(Node):
         super().__init__('busy')
         if mode == 'bad_config':
             raise ValueError('rate must be > 0, got -1')
+        if mode == 'crash':
+            raise RuntimeError('a real bug')
         self.pub = self.create_publisher(UInt64, 'count', 10)
         self.n = 0
         self.create_timer(0.0005, self.tick)
@@ -22,9 +24,9 @@ class Busy(Node):
         for _ in range(20):
             self.n += 1
             self.pub.publish(UInt64(data=self.n))
-        if self.mode == 'crash' and self.n >= 2000:
-            raise RuntimeError('a real bug')
-        if self.mode == 'finish' and self.n >= 2000:
+        if self.mode == 'raise' and self.n % 2000 == 0 and self.n <= 6000:
+            raise RuntimeError(f'a callback bug at n={self.n}')
+        if self.mode in ('finish', 'raise') and self.n >= 8000:
             self.done = True
 
 
@@ -32,4 +34,5 @@ if __name__ == '__main__':
     mode = sys.argv[1] if len(sys.argv) > 1 else 'run'
     sys.exit(run_node(lambda: Busy(mode), name='busy', config_errors=(ValueError,),
                       finished=lambda node: getattr(node, 'done', False),
-                      on_exit=lambda node: print(f'[busy] final: published={node.n}', flush=True)))
+                      on_exit=lambda node: print(f'[busy] final: published={node.n} '
+                                                f'callback_errors={callback_errors.count}', flush=True)))

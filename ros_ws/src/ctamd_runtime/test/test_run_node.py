@@ -91,9 +91,18 @@ def test_configuration_error_is_a_message_and_code_2(env):
 
 
 def test_a_real_crash_exits_1_with_its_traceback(env):
-    rc, out = finish(start('crash', env))
+    rc, out = finish(start('crash', env))        # while the node is built
     assert rc == 1, out
-    assert 'RuntimeError: a real bug' in out and '[busy] final' in out   # cleaned up all the same
+    assert 'RuntimeError: a real bug' in out and 'Traceback' in out
+
+
+def test_a_callback_exception_is_printed_counted_and_survived(env):
+    """Issue 12 item 11: three raising timer ticks; the node runs on to its end and counts them."""
+    rc, out = finish(start('raise', env))
+    assert rc == 0, out
+    assert out.count('Traceback') == 1, out      # the first of a kind in full, later ones as one line
+    assert 'RuntimeError: a callback bug at n=2000' in out and 'callback errors: 2' in out
+    assert '[busy] final: published=8000 callback_errors=3' in out
 
 
 def test_a_finished_node_exits_0(env):
