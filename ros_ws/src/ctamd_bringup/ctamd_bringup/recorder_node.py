@@ -26,7 +26,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 import yaml
 from ctamd_model import ParameterError, SuiteParams
-from ctamd_runtime.run import declare_schema, run_node
+from ctamd_runtime.run import critical, declare_schema, run_node
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
@@ -117,7 +117,8 @@ class Recorder(Node):
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
 
     def close(self):
-        self.bag.close()
+        with critical('closing the bag'):     # launch's follow-up signals wait for metadata.yaml
+            self.bag.close()
         total = sum(self.bag.counts.values())
         lines = '\n'.join(f'  {n:9d}  {t}' for t, n in sorted(self.bag.counts.items()))
         print(f'[recorder] closed {self.bag_path}: {total} messages\n{lines}', flush=True)

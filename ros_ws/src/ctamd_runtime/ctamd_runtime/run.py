@@ -7,8 +7,17 @@ callback that is publishing, in ``destroy_node``, or before the context reads
 as shut down, and the process exited 1 with a traceback instead of 0 (rarely,
 on a loaded CI machine).  Here SIGINT and SIGTERM only set a flag: the
 executor spins in short slices and stops between callbacks, then the node is
-cleaned up and the context shut down, in that order.  A second signal while
-cleaning up forces the exit (KeyboardInterrupt, code 130).
+cleaned up and the context shut down, in that order.
+
+Later signals: a ``ros2 launch`` Ctrl-C is a SIGINT to every process of the
+group, then launch's own SIGINT 0–500 ms later, SIGTERM after 5 s and SIGKILL
+later.  Those follow-ups must not cut the clean-up short (a node exited -2
+and the recorder's bag lost its metadata.yaml), so a signal within
+:data:`GRACE_S` of the first is only noted; a later one forces the exit (code
+130) — but never inside a :func:`critical` section such as closing a bag: it
+waits for the section's end.  Once a signal-stopped ``run_node`` has cleaned
+up, SIGINT and SIGTERM are ignored, so a follow-up landing in the
+interpreter's teardown (DDS destructors) cannot turn exit 0 into -2 or -15.
 
 Exit codes: 0 after a signal or when the node says it is finished, 2 for a
 configuration error (a one-line message, no traceback), 1 for a real crash
@@ -31,10 +40,13 @@ the live ones to ``apply(name, value)``.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
+import time
 import traceback
+from contextlib import contextmanager
 from typing import Callable
 
 import rclpy
@@ -159,19 +171,65 @@ callback_errors = CallbackErrors()
 """This process's callback exceptions (one node per process): ``count`` and ``last``."""
 
 
-class StopFlag:
-    """Set by SIGINT/SIGTERM (or by the node); a second signal raises KeyboardInterrupt."""
+FORCED_EXIT = 130
+GRACE_S = 8.0          # > launch's SIGTERM (5 s after its SIGINT, itself up to 0.5 s late), < its SIGKILL
 
-    def __init__(self):
+
+def _say(text: str):
+    os.write(2, text.encode() + b'\n')      # not print(): a handler may interrupt a print (reentrant I/O)
+
+
+class StopFlag:
+    """Set by the first SIGINT/SIGTERM; later ones force the exit only after ``grace_s``."""
+
+    def __init__(self, name: str, grace_s: float = GRACE_S):
+        self.name, self.grace_s = name, grace_s
         self.event = threading.Event()
+        self.first: float | None = None      # monotonic time of the first signal
+        self.critical: list[str] = []        # what is being done that a forced exit must not cut
+        self.force_pending = False
 
     def __call__(self, signum, _frame):
-        if self.event.is_set():
-            raise KeyboardInterrupt
-        self.event.set()
+        sig = signal.Signals(signum).name
+        if self.first is None:
+            self.first = time.monotonic()
+            self.event.set()
+            return
+        waited = time.monotonic() - self.first
+        if waited < self.grace_s:
+            _say(f'[{self.name}] {sig}: already stopping ({waited:.1f} s; a signal after {self.grace_s:g} s '
+                 'forces the exit)')
+        elif self.critical:
+            self.force_pending = True
+            _say(f'[{self.name}] {sig}: forced exit once {self.critical[-1]} is done')
+        else:
+            self.force(sig)
+
+    def force(self, why: str):
+        _say(f'[{self.name}] {why}: forced exit')
+        os._exit(FORCED_EXIT)
 
     def is_set(self) -> bool:
         return self.event.is_set()
+
+
+_stop: StopFlag | None = None        # the running run_node's flag
+
+
+@contextmanager
+def critical(what: str):
+    """A section a forced exit must not cut (e.g. ``with critical('closing the bag'):``)."""
+    stop = _stop
+    if stop is None:
+        yield
+        return
+    stop.critical.append(what)
+    try:
+        yield
+    finally:
+        stop.critical.pop()
+        if stop.force_pending and not stop.critical:
+            stop.force(f'{what} done')
 
 
 def run_node(make_node: Callable[[], object], *, name: str, args=None,
@@ -188,9 +246,10 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     down (cancel background work), ``on_exit(node)`` after it, before the node
     is destroyed (wait for workers, flush, print final counters).
     """
+    global _stop
     config_errors = tuple(config_errors) + (ConfigError, ParameterException, ParameterUninitializedException)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag()
+    stop = _stop = StopFlag(name)
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = executor = None
     try:
@@ -204,14 +263,12 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
         while not stop.is_set() and rclpy.ok() and not (finished and finished(node)):
             try:
                 executor.spin_once(timeout_sec=SLICE_S)
-            except (ExternalShutdownException, KeyboardInterrupt):
+            except ExternalShutdownException:
                 raise
             except Exception as e:      # a callback's exception: the node goes on
                 callback_errors.record(name, e)
     except ExternalShutdownException:
         pass                      # someone shut the context down: a requested stop
-    except KeyboardInterrupt:
-        pass                      # a second signal while a callback ran
     finally:
         try:
             if node is not None and on_stop is not None:
@@ -224,6 +281,9 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
                 node.destroy_node()
         finally:
             rclpy.try_shutdown()
+            _stop = None
             for s, h in previous.items():
-                signal.signal(s, h)
+                # Stopped by a signal, the process is exiting: ignore the follow-ups in the
+                # interpreter's teardown (it resets Python handlers to the default, not SIG_IGN).
+                signal.signal(s, signal.SIG_IGN if stop.first is not None else h)
     return 0

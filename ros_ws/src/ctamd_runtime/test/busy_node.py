@@ -1,5 +1,10 @@
-"""A node for the run_node tests: publishes as fast as its timer runs; argv[1] picks a behaviour."""
+"""A node for the run_node tests: publishes as fast as its timer runs.
+
+argv[1] picks a behaviour; argv[2] (optional) is how long its clean-up
+(on_exit) works, in s, so that later signals land in the middle of it.
+"""
 import sys
+import time
 
 from rclpy.node import Node
 from std_msgs.msg import UInt64
@@ -18,6 +23,7 @@ class Busy(Node):
         self.n = 0
         self.create_timer(0.0005, self.tick)
         self.mode = mode
+        print('[busy] spinning', flush=True)
 
     def tick(self):
         # busy callbacks that publish: where a Ctrl-C used to land
@@ -30,9 +36,16 @@ class Busy(Node):
             self.done = True
 
 
+def final(node, exit_s: float):
+    t_end = time.monotonic() + exit_s
+    while time.monotonic() < t_end:          # Python work, where a signal lands
+        time.sleep(0.01)
+    print(f'[busy] final: published={node.n} callback_errors={callback_errors.count}', flush=True)
+
+
 if __name__ == '__main__':
     mode = sys.argv[1] if len(sys.argv) > 1 else 'run'
+    exit_s = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0
     sys.exit(run_node(lambda: Busy(mode), name='busy', config_errors=(ValueError,),
                       finished=lambda node: getattr(node, 'done', False),
-                      on_exit=lambda node: print(f'[busy] final: published={node.n} '
-                                                f'callback_errors={callback_errors.count}', flush=True)))
+                      on_exit=lambda node: final(node, exit_s)))
