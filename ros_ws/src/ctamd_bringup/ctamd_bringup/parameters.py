@@ -3,6 +3,10 @@
 All are read once at start-up (read-only): the recorder's bag, topics and
 clock must not change under a running recording, and the player builds its
 profile and timer when it starts (a bad profile is a ProfileError there).
+
+Both default to simulated time (``use_sim_time`` true, unlike the other
+nodes' shared default): without the engine YAML the player ran its whole
+profile in 0.1 s of wall time and the recorder stamped wall time.
 """
 from __future__ import annotations
 
@@ -10,8 +14,12 @@ from ctamd_runtime.schema import SHARED, Param, Schema
 
 from .suite import RECORDED_TOPICS
 
+SIM_TIME = Param('use_sim_time', True, 'follow /clock (true by default: profiles and bags are in simulated time; '
+                 'false runs on wall time)')
+SHARED_ON_SIM_TIME = Schema('shared_on_sim_time', (SIM_TIME, *(p for p in SHARED if p.name != 'use_sim_time')))
+
 RECORDER = Schema('recorder', (
-    SHARED,
+    SHARED_ON_SIM_TIME,
     Param('bag_path', '', "bag folder to create ('' = bags/run_<date-time>)"),
     Param('topics', list(RECORDED_TOPICS), 'topics to record (relative names resolve in the node namespace; /clock is left '
           'out: every message is stamped)'),
@@ -22,7 +30,7 @@ RECORDER = Schema('recorder', (
 
 
 SPEED_PROFILE = Schema('speed_profile', (
-    SHARED,
+    SHARED_ON_SIM_TIME,
     Param('profile', '3000:0.1', 'YAML file, or "RPM:S" holds and "RPM~S" ramps, comma-separated (simulated s; '
           'speeds in (0, 20000] rpm)'),
     Param('period_s', 0.001, 'simulated time between commands', unit='s', lo=1e-6, hi=10.0),

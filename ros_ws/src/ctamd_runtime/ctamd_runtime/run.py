@@ -101,13 +101,17 @@ def declare_schema(node, schema: Schema) -> dict:
     """Declare every parameter of ``schema`` on ``node``, read them, return the validated flat config.
 
     Parameters the node already has (``use_sim_time``, which rclpy declares)
-    get the schema's descriptor.  A value of the wrong type or out of range, or
+    get the schema's descriptor, and its default unless a value was given.  A value of the wrong type or out of range, or
     a failed cross-field check, raises :class:`ConfigError` naming the key.
     """
     for p in schema:
         d = descriptor(p)
         try:
             if node.has_parameter(p.name):
+                # rclpy declared it with its own default (use_sim_time: false); the schema's
+                # default wins unless the command line or a params file gave a value.
+                if p.name not in node._parameter_overrides and _read(node, p.name) != p.default:
+                    node.set_parameters([Parameter(p.name, value=p.fresh_default())])
                 node.set_descriptor(p.name, d)
             else:
                 node.declare_parameter(p.name, _ROS_TYPE[p.type_name] if p.optional else p.fresh_default(), d)
