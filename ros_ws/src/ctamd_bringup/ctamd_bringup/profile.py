@@ -117,3 +117,52 @@ class SpeedProfile:
 
     def __str__(self):
         return ','.join(f"{s.rpm:g}{':' if s.kind == 'hold' else '~'}{s.duration:g}" for s in self.segments)
+
+
+class TimeJump(ValueError):
+    """The clock moved backwards, or forward far beyond one timer period."""
+
+
+JUMP_PERIODS = 100     # a tick this many timer periods after the last one is a jump, not a step
+MIN_JUMP_S = 0.1       # ... and at least this much simulated time
+
+
+class Playback:
+    """Profile time from the clock's ticks: it starts at the first tick and refuses time jumps.
+
+    One foreign /clock message at t = 1e6 s used to end the profile (and the
+    main job then reported a truncated run as a success).  A tick more than
+    ``max(JUMP_PERIODS * period_s, MIN_JUMP_S)`` after the last accepted one,
+    or before it, raises :class:`TimeJump` and leaves the playback where it
+    was: it goes on with the next tick that follows the accepted ones (after a
+    backward jump, once the clock has caught up again).
+    """
+
+    def __init__(self, profile: SpeedProfile, hold_after_s: float, period_s: float):
+        self.profile = profile
+        self.end = profile.duration + hold_after_s
+        self.max_step_s = max(JUMP_PERIODS * period_s, MIN_JUMP_S)
+        self.t0: float | None = None        # clock time of the first tick, s
+        self.last: float | None = None      # clock time of the last accepted tick, s
+        self.t = 0.0                         # profile time of the last accepted tick, s
+        self.jumps = 0
+
+    def advance(self, now_s: float) -> float:
+        """The profile time at clock time ``now_s`` (s); TimeJump (nothing changes) if it jumps."""
+        if self.t0 is None:
+            self.t0 = self.last = now_s
+            return 0.0
+        dt = now_s - self.last
+        if dt < 0.0 or dt > self.max_step_s:
+            self.jumps += 1
+            raise TimeJump(f'/clock jumped {"back" if dt < 0 else "forward"} by {abs(dt):.6g} s (from '
+                           f'{self.last:.6f} s to {now_s:.6f} s; a step is at most {self.max_step_s:g} s): '
+                           f'ignored, the profile holds at t={self.t:.3f} s (jump {self.jumps}; is another '
+                           '/clock publisher running?)')
+        self.last = now_s
+        self.t = now_s - self.t0
+        return self.t
+
+    @property
+    def finished(self) -> bool:
+        return self.t0 is not None and self.t >= self.end

@@ -4,7 +4,9 @@ Publishes ctamd_interfaces/EngineCommand on ``engine/command`` every
 ``period_s`` of simulated time, following the profile (see
 :mod:`ctamd_bringup.profile`); time starts at the first /clock tick.  When
 the profile ends (plus ``hold_after_s``) the node exits with code 0, which
-is how the supervisor knows a run is complete.
+is how the supervisor knows a run is complete.  It runs on simulated time by
+default and plays nothing before /clock arrives; a /clock jump (a foreign
+publisher) is ignored with a warning (:class:`ctamd_bringup.profile.Playback`).
 
 Parameters: :data:`ctamd_bringup.parameters.SPEED_PROFILE` (all read-only; the
 README's table and config/speed_profile.yaml are generated from it).
@@ -19,7 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ctamd_runtime.run import declare_schema, run_node
 
 from .parameters import SPEED_PROFILE
-from .profile import ProfileError, SpeedProfile
+from .profile import Playback, ProfileError, SpeedProfile, TimeJump
 
 
 class ProfilePlayer(Node):
@@ -27,12 +29,11 @@ class ProfilePlayer(Node):
         super().__init__('speed_profile')
         cfg = declare_schema(self, SPEED_PROFILE)
         self.profile = SpeedProfile.load(cfg['profile'])
-        self.end = self.profile.duration + cfg['hold_after_s']
+        self.playback = Playback(self.profile, cfg['hold_after_s'], cfg['period_s'])
         # Reliable and latched: a driver or sim that starts late still gets the speed.
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.pub = self.create_publisher(EngineCommand, 'engine/command', qos)
-        self.t0 = None
         self.finished = False
         self.last_logged = None
         self.create_timer(cfg['period_s'], self._tick)
@@ -42,9 +43,11 @@ class ProfilePlayer(Node):
         now = self.get_clock().now()
         if now.nanoseconds == 0:
             return  # no /clock yet
-        if self.t0 is None:
-            self.t0 = now
-        t = (now - self.t0).nanoseconds * 1e-9
+        try:
+            t = self.playback.advance(now.nanoseconds * 1e-9)
+        except TimeJump as e:
+            self.get_logger().warning(str(e), throttle_duration_sec=5.0)
+            return
         msg = EngineCommand()
         msg.header.stamp = now.to_msg()
         msg.speed_rpm = float(self.profile.speed(t))
@@ -52,7 +55,7 @@ class ProfilePlayer(Node):
         if self.last_logged is None or abs(msg.speed_rpm - self.last_logged) >= 500:
             self.last_logged = msg.speed_rpm
             self.get_logger().info(f't={t:.3f} s: {msg.speed_rpm:.0f} rpm')
-        if t >= self.end:
+        if self.playback.finished:
             self.get_logger().info(f'profile finished at t={t:.3f} s')
             self.finished = True
 

@@ -36,3 +36,26 @@ def test_bad_yaml_profiles(tmp_path):
         SpeedProfile.load(str(f))
     with pytest.raises(ProfileError, match='cannot read'):
         SpeedProfile.load(str(tmp_path / 'missing.yaml'))
+
+
+def test_playback_refuses_time_jumps():
+    """Issue 12 item 17: one foreign /clock message at t = 1e6 s must not end the profile."""
+    from ctamd_bringup.profile import Playback, TimeJump
+    play = Playback(SpeedProfile.parse('3000:0.1'), hold_after_s=0.0, period_s=0.001)
+    assert play.advance(5.0) == 0.0                       # time starts at the first tick
+    assert play.advance(5.05) == pytest.approx(0.05)
+    with pytest.raises(TimeJump, match='forward'):
+        play.advance(1e6)                                 # the foreign clock
+    assert not play.finished
+    assert play.advance(5.051) == pytest.approx(0.051)    # the real clock goes on
+    with pytest.raises(TimeJump, match='back'):
+        play.advance(1.0)
+    assert play.advance(5.101) == pytest.approx(0.101) and play.finished
+    assert play.jumps == 2
+
+
+def test_a_step_of_many_periods_is_still_a_step():
+    from ctamd_bringup.profile import Playback
+    play = Playback(SpeedProfile.parse('3000:1'), hold_after_s=0.0, period_s=0.001)
+    play.advance(0.0)
+    assert play.advance(0.05) == pytest.approx(0.05)      # a slow /clock, 50 periods: no jump
