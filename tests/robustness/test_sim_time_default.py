@@ -7,7 +7,8 @@ recorder must follow /clock too.
 from __future__ import annotations
 
 from builtin_interfaces.msg import Time
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rosgraph_msgs.msg import Clock
 
 from ctamd_testing.process import NodeProcess, node_command, ros_env
@@ -46,8 +47,16 @@ def test_speed_profile_waits_for_clock_then_plays_in_simulated_time(tmp_path, ro
         assert stamps and 5.0 <= min(stamps) and max(stamps) < 5.2, stamps[:3] + stamps[-3:]
 
 
-def test_the_recorder_follows_clock_by_default(tmp_path, ros, ros_domain):
+def test_the_recorder_follows_clock_by_default_and_keeps_it(tmp_path, ros, ros_domain):
+    """... and (item 20) the default, set at start-up, is read-only like a given value."""
     with start(tmp_path, ros_domain, 'recorder', 'ctamd_bringup.recorder_node', f'bag_path:={tmp_path / "bag"}') as rec:
         cli = ros.client(GetParameters, '/recorder/get_parameters')
         resp = ros.call(cli, GetParameters.Request(names=['use_sim_time']), TIMEOUT)
         assert resp.values[0].bool_value is True, rec.log()
+        off = ParameterMsg(name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                                      bool_value=False))
+        setp = ros.client(SetParameters, '/recorder/set_parameters')
+        r = ros.call(setp, SetParameters.Request(parameters=[off]), TIMEOUT).results[0]
+        assert not r.successful and 'read-only' in r.reason, r
+        resp = ros.call(cli, GetParameters.Request(names=['use_sim_time']), TIMEOUT)
+        assert resp.values[0].bool_value is True
