@@ -25,8 +25,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 import yaml
-from ctamd_model import ParameterError, SuiteParams
+from ctamd_model import ParameterError, load_suite
 from ctamd_runtime.run import declare_schema, run_node
+from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
@@ -68,7 +69,7 @@ class Recorder(Node):
         self.pending = {self.resolve_topic_name(t): t for t in cfg['topics']}
         n_topics = len(self.pending)
         self.bag = BagWriter(self.bag_path, suite_typestore(), flush_interval=cfg['flush_interval_s'])
-        self._store_model(cfg['model_file'])
+        self._store_model(cfg['model_file'], model_overrides(cfg))
         self.subs = []
         for topic, name in list(self.pending.items()):
             if name.lstrip('/') in RELIABLE_TOPIC_TYPES:
@@ -79,9 +80,9 @@ class Recorder(Node):
         self.get_logger().info(f'recording {n_topics} topics to {self.bag_path} '
                                f'({n_topics - len(self.pending)} subscribed, the rest on discovery)')
 
-    def _store_model(self, model_file: str):
+    def _store_model(self, model_file: str, overrides: dict):
         try:
-            params = SuiteParams.from_yaml(model_file) if model_file else SuiteParams()
+            params = load_suite(model_file, overrides)
         except ParameterError as e:
             self.get_logger().error(f'model not stored in the bag: {e}')
             return

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from ctamd_model import SuiteParams
+from ctamd_model import SuiteParams, load_suite
 from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
 
 from .controller import ControllerGains
@@ -144,8 +144,5 @@ def check_fields(obj, section: str, error: type[ConfigError] = ConfigError, skip
 
 
 def suite_of(cfg: dict) -> SuiteParams:
-    """The engine model of a resolved config: model_file ('' = ctamd_model's defaults), then model.*."""
-    suite = SuiteParams.from_yaml(cfg['model_file']) if cfg['model_file'] else SuiteParams()
-    for section, values in model_overrides(cfg).items():
-        suite = dataclasses.replace(suite, **{section: dataclasses.replace(getattr(suite, section), **values)})
-    return suite
+    """The engine model of a resolved config: ctamd_model's one rule (model_file, then model.*)."""
+    return load_suite(cfg['model_file'], model_overrides(cfg))

@@ -7,10 +7,9 @@ README table (``python -m ctamd_runtime.gen_params``).
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
-from ctamd_model import ParameterError, SuiteParams
+from ctamd_model import SuiteParams, default_model_file, load_suite
 from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
 
 from .config import SAMPLE_RATE_RANGE, ServiceConfig
@@ -88,23 +87,10 @@ def cache_dir(cfg: dict, default: Path) -> Path:
 
 
 def load_model(cfg: dict) -> tuple[SuiteParams, str]:
-    """(the engine model, where it came from): model_file ('' = ctamd_model's config/actuator.yaml,
-    else the built-in defaults), with the model.* overrides on top."""
-    path, src = cfg['model_file'], cfg['model_file']
-    if not path:
-        try:
-            from ament_index_python.packages import get_package_share_directory
-            p = Path(get_package_share_directory('ctamd_model')) / 'config' / 'actuator.yaml'
-            path = src = str(p) if p.is_file() else ''
-        except Exception:  # noqa: BLE001 - no ament index: the built-in defaults
-            path = ''
-    suite = SuiteParams.from_yaml(Path(path).expanduser()) if path else SuiteParams()
+    """(the engine model, where it came from): ctamd_model's one rule, model_file ('' = the
+    shipped defaults) with the model.* overrides on top."""
     overrides = model_overrides(cfg)
-    for section, values in overrides.items():
-        try:
-            suite = dataclasses.replace(suite, **{section: dataclasses.replace(getattr(suite, section), **values)})
-        except (AttributeError, TypeError) as e:
-            raise ParameterError(f'model override {section}: {e}') from None
-    src = src or 'ctamd_model defaults'
+    suite = load_suite(cfg['model_file'], overrides)
+    src = cfg['model_file'] or default_model_file() or 'ctamd_model defaults'   # for the log line only
     n = sum(len(v) for v in overrides.values())
     return suite, src + (f' + {n} model.* overrides' if n else '')
