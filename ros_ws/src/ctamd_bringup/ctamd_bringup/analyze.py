@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ctamd_model import SuiteParams
+from ctamd_model import load_suite
 
 from . import plots
 from .analysis import event_rows, load_run, match_events, recompute_events, summary
@@ -131,7 +131,7 @@ def main(argv=None):
     if len(a.bags) > 2:
         ap.error('give one bag, or two to compare')
     try:
-        params = SuiteParams.from_yaml(a.params) if a.params else None
+        params = load_suite(str(a.params)) if a.params else None
         results = []
         for i, bag in enumerate(a.bags, 1):
             out = (a.out / f'{i}_{run_label(bag)}') if (a.out and len(a.bags) > 1) else (a.out or bag / 'analysis')
