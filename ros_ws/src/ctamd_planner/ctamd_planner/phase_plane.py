@@ -43,7 +43,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctamd_model import SuiteParams, cogging_potential, lift, torque_factor
+from ctamd_model import (LIFT_LEVELS, SuiteParams, cogging_potential, landing_velocity, lift, ohmic_increment,
+                         theta_m_from_lift, torque_factor, torque_maps)
+from ctamd_model import equations as eq
 
 from .errors import Infeasible, InvalidRequest
 
@@ -185,8 +187,8 @@ class PhaseGrid:
         th_start, th_end = (th_seat, th_stop) if opening else (th_stop, th_seat)
         th_near, th_far = -self.d * hump, self.d * hump
         fl = a.full_lift
-        th5 = th_seat + 0.05 * fl / a.r
-        th95 = th_seat + 0.95 * fl / a.r
+        # the 5 % and 95 % lift angles are grid nodes: the 5–95 % time is exact on the path
+        th5, th95 = (float(theta_m_from_lift(a, f * fl)) for f in LIFT_LEVELS)
         mid = 0.0
         pts = [th_start, th_near, th5, mid, th95, th_far] if opening else \
               [th_start, th_near, th95, mid, th5, th_far]
@@ -208,6 +210,7 @@ class PhaseGrid:
         self.i_near = int(np.argmin(np.abs(th - th_near)))
         self.dth = np.diff(th)                          # signed
         self.kf = torque_factor(a, th)                  # Kt·f_e
+        self.P = torque_maps(a).Pv                      # the model's parameter pack
         self.U = cogging_potential(a, th)
         self.lift = lift(a, th)
         # normalised progress along the powered stroke, 0 at the start, 1 at the far hump
@@ -306,19 +309,14 @@ class PhaseGrid:
         if didtheta is None:
             didtheta = np.gradient(current, self.theta)
         thdot = self.d * omega
-        volt = a.R * current + a.L * didtheta * thdot + self.kf * thdot
-        # the voltage check uses both one-sided slopes at each node, so a kink
-        # (or a steep ramp between two nodes) cannot hide from it
-        base = a.R * current + self.kf * thdot
-        v_r = base[:-1] + a.L * slope * thdot[:-1]
-        v_l = base[1:] + a.L * slope * thdot[1:]
+        base, v_r, v_l = self.voltages(current, thdot, slope)
+        volt = base + a.L * didtheta * thdot
         vmax = max(float(np.max(v_r)), float(np.max(v_l)))
         vmin = min(float(np.min(v_r)), float(np.min(v_l)))
-        i2 = current ** 2
-        loss = float(np.sum(a.R * 0.5 * (i2[1:] + i2[:-1]) * dt)) if not stalled else float('inf')
+        loss = float(np.sum(ohmic_increment(a.R, dt, current[:-1], current[1:]))) if not stalled else float('inf')
         t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
         dur = float(t[-1])
-        v_land = float(a.r * omega[-1])
+        v_land = float(landing_velocity(a, omega[-1]))
         v_far = float(a.r * omega[self.i_far])
         # normalised constraint excesses (≤ 0 satisfied)
         viol = {
@@ -333,6 +331,15 @@ class PhaseGrid:
             viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
         return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
                        v_land, v_far, stalled, viol)
+
+    def voltages(self, current, thdot, slope):
+        """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the
+        one-sided L·(dI/dθ)·θ̇ of the piecewise-linear current to the right (v_r, intervals'
+        starts) and to the left (v_l, their ends): the voltage check uses both, so a kink (or a
+        steep ramp between two nodes) cannot hide from it."""
+        base = eq.coil_voltage(self.kf, thdot, current, 0.0, self.P)
+        L = self.a.L
+        return base, base[:-1] + L * slope * thdot[:-1], base[1:] + L * slope * thdot[1:]
 
     def stall_margin(self, om2):
         """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""

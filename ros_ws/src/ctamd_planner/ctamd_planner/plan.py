@@ -2,8 +2,10 @@
 
 Sampling a phase-plane solution in time is exact to the model's own
 discretisation: between two nodes ω² is linear in θ, i.e. the acceleration is
-constant, so θ(t) = θ_i + θ̇_i·τ + ½·α_i·τ².  Current is interpolated along θ,
-voltage is recomputed from R·I + L·dI/dt + back-EMF.
+constant, so θ(t) = θ_i + θ̇_i·τ + ½·α_i·τ².  Current and voltage are
+interpolated in time, the acceleration is the model's (ctamd_model.equations).
+The metrics are ctamd_model's transition_metrics: the suite's 5–95 % rule and
+supply energy per topology.
 """
 from __future__ import annotations
 
@@ -11,9 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctamd_model import SWITCH_COUNT, cogging_torque, lift, ohmic_loss, torque_factor
-from ctamd_model.metrics import current_sign
-from ctamd_model import coil_energy as coil_supply_energy
+from ctamd_model import SWITCH_COUNT, TransitionMetrics, cogging_torque, lift, torque_factor, transition_metrics
+from ctamd_model import equations as eq
 
 from .phase_plane import PhaseGrid, Problem, Profile
 
@@ -35,24 +36,25 @@ class Plan:
     ext_torque: np.ndarray | None = None     # N·m along +θ at the nodes (gas), None = none
 
     # -- metrics -------------------------------------------------------------
+    def transition(self) -> TransitionMetrics:
+        """The plan's transition metrics.  The coil is charged to the start current before
+        t = 0 while the contact holds the valve: that ½·L·I₀² is drawn from the bus too."""
+        p = self.problem
+        return transition_metrics(p.suite.actuator, p.suite.drive, self.t, self.theta, self.omega, self.current,
+                                  self.voltage, opening=p.direction == 'open', precharged=True)
+
     def metrics(self) -> dict:
         p = self.problem
-        a = p.suite.actuator
-        x = lift(a, self.theta)
-        fl = a.full_lift
-        opening = p.direction == 'open'
-        lo, hi = 0.05 * fl, 0.95 * fl
-        t5 = np.interp(lo, x, self.t) if opening else np.interp(-lo, -x, self.t)
-        t95 = np.interp(hi, x, self.t) if opening else np.interp(-hi, -x, self.t)
-        sign = int(current_sign(self.current))
+        m = self.transition()
+        sign = int(m.current_sign)
         return {
-            'ohmic_loss': float(ohmic_loss(a, self.t, self.current)),
-            'supply_energy': supply_energy(p, self.t, self.current, self.voltage),
-            't_5_95': float(abs(t95 - t5)),
-            'duration': float(self.t[-1] - self.t[0]),
-            'landing_velocity': float(abs(a.r * self.omega[-1])),
-            'peak_current': float(np.max(np.abs(self.current))),
-            'peak_voltage': float(np.max(np.abs(self.voltage))),
+            'ohmic_loss': float(m.ohmic_loss),
+            'supply_energy': float(m.supply_energy),
+            't_5_95': float(m.t_5_95),
+            'duration': float(m.duration),
+            'landing_velocity': float(m.landing_velocity),
+            'peak_current': float(m.peak_current),
+            'peak_voltage': float(m.peak_voltage),
             'current_sign': sign,
             'switches_needed': 4 if sign == 2 else SWITCH_COUNT['single_switch'],
             'evaluations': int(self.evaluations),
@@ -78,34 +80,19 @@ class Plan:
         volt = np.interp(ts, self.t, self.voltage)
         a = self.problem.suite.actuator
         ext = 0.0 if self.ext_torque is None else np.interp(ts, self.t, self.ext_torque)
-        al = (cogging_torque(a, th) + torque_factor(a, th) * cur + ext) / a.J_eq
+        al = _acceleration(a, th, om, cur, ext)
         return {'time': ts, 'theta_m': th, 'omega_m': om, 'alpha_m': al, 'lift': lift(a, th),
                 'current': cur, 'voltage': volt, 'sample_period': dt}
 
 
-def supply_energy(p: Problem, t, current, voltage) -> float:
-    """Energy drawn from the bus by the chosen topology (clamp losses counted).
-
-    H-bridge and asymmetric half-bridge are regenerative: ∫V·I dt.  A single
-    low-side switch applies +Vbus (on) or −Vclamp (off) in the current's sense;
-    at duty d the bus gives d·Vbus·|I| and nothing comes back.  The coil is
-    charged to the start current before t = 0 while the contact holds the
-    valve: that ½·L·I₀² comes from the bus too (its ramp's R·I² is not counted,
-    as in the ohmic loss).
-    """
-    dr = p.suite.drive
-    t, current, voltage = map(np.asarray, (t, current, voltage))
-    stored = 0.5 * p.suite.actuator.L * float(current[0]) ** 2
-    if dr.topology != 'single_switch':
-        return float(coil_supply_energy(t, voltage, current)) + stored
-    s = np.sign(current)
-    d = np.clip((s * voltage + dr.clamp_voltage) / (dr.bus_voltage + dr.clamp_voltage), 0.0, 1.0)
-    return float(np.trapezoid(d * dr.bus_voltage * np.abs(current), t)) + stored
+def _acceleration(a, theta, omega, current, ext):
+    """θ̈m by the model's equation, with its shape maps (the planner's kf and U are those too)."""
+    return eq.acceleration(torque_factor(a, theta), cogging_torque(a, theta), omega, current, 0.0, None, ext,
+                           eq.pack(a))
 
 
 def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, **kw) -> Plan:
-    a = grid.a
     om = grid.d * prof.omega
-    alpha = (cogging_torque(a, prof.theta) + grid.kf * prof.current + prof.ext_torque) / a.J_eq
+    alpha = _acceleration(grid.a, prof.theta, om, prof.current, prof.ext_torque)
     return Plan(method, grid.prob, prof.t.copy(), prof.theta.copy(), om, alpha, prof.current.copy(),
                 prof.voltage.copy(), ext_torque=prof.ext_torque.copy(), **kw)

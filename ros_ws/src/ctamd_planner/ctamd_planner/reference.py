@@ -101,9 +101,7 @@ class _Transcription:
         # v_r[k] = R I_k + kf_k θ̇_k + L slope_k θ̇_k ; v_l[k] = R I_{k+1} + (kf_{k+1} + L slope_k) θ̇_{k+1}
         self.gvr = a.R * dI[:-1] + (g.kf[:-1] + a.L * slope)[:, None] * dthd[:-1] + a.L * thd[:-1, None] * dslope
         self.gvl = a.R * dI[1:] + (g.kf[1:] + a.L * slope)[:, None] * dthd[1:] + a.L * thd[1:, None] * dslope
-        base = a.R * I + g.kf * thd
-        self.vr = base[:-1] + a.L * slope * thd[:-1]
-        self.vl = base[1:] + a.L * slope * thd[1:]
+        _, self.vr, self.vl = g.voltages(I, thd, slope)
 
     def _gas_sensitivity(self, p: Profile):
         """(∂W_gas/∂x, ∂ω/∂x) along the path, with the gas torque's time dependence.
