@@ -184,10 +184,12 @@ def inverse_dynamics(p: ActuatorParams, t, theta_m, omega_m, alpha_m, disturbanc
                      band=SINGULAR_BAND) -> InverseResult:
     """Current and voltage a sampled trajectory needs (time along axis 0).
 
-    V = R·I + L·dI/dt + Kt·f_e·θ̇m; dI/dt by second-order finite differences.
+    V = R·I + Kt·f_e·θ̇m + L·dI/dt (the coil equation solved for V); dI/dt by second-order
+    finite differences.
     """
     t = np.asarray(t, dtype=float)
     current, singular, residual = inverse_current(p, theta_m, alpha_m, disturbance_torque, band)
     didt = np.gradient(current, t, axis=0)
-    voltage = p.R * current + p.L * didt + torque_factor(p, theta_m) * np.asarray(omega_m, dtype=float)
+    voltage = eq.coil_voltage(torque_factor(p, theta_m), np.asarray(omega_m, dtype=float), current, p.L * didt,
+                              torque_maps(p).Pv)
     return InverseResult(current, voltage, didt, singular, residual)
