@@ -4,9 +4,10 @@ Two views of every valve transition:
 - the driver's own reports (``valve_events``), and
 - an independent recomputation from the plant's ``actuator/state`` trace:
   5–95 % time from the lift, landing velocity from the plant's recorded
-  impact velocity, ohmic loss ∫R·I² dt and coil energy ∫V·I dt over the
-  transition's energy window (from the first drive after the previous
-  landing up to the next one).
+  impact velocity, ohmic loss ∫R·I² dt and the energy drawn from the supply
+  by the run's drive topology over the transition's energy window (from the
+  first drive after the previous landing up to the next one).  Each is
+  ctamd_model's: the same rules as the driver's own reports.
 The two are matched by valve and start time so a run can check its driver.
 """
 from __future__ import annotations
@@ -18,11 +19,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ctamd_model import SuiteParams, t_5_95
+from ctamd_model import (SuiteParams, TransitionLimits, TransitionMetrics, check_limits, ohmic_loss, supply_energy,
+                         t_5_95)
 
 from .bag_io import MODEL_KEY, open_reader
-
-
 
 
 @dataclass
@@ -43,16 +43,22 @@ class Event:
     method: str = ''
 
     @property
+    def violations(self) -> dict:
+        """ctamd_model.check_limits of the 5–95 % time and the landing velocity (no slack)."""
+        m = TransitionMetrics(self.t_5_95, float('nan'), self.landing_velocity, self.ohmic_loss, self.supply_energy)
+        return check_limits(m, TransitionLimits(self.t_5_95_limit, landing_velocity=self.landing_limit), 0.0)
+
+    @property
     def t_ok(self):
-        return bool(self.t_5_95 <= self.t_5_95_limit)
+        return 't_5_95' not in self.violations
 
     @property
     def landing_ok(self):
-        return bool(self.landing_velocity <= self.landing_limit)
+        return 'landing_velocity' not in self.violations
 
     @property
     def ok(self):
-        return self.t_ok and self.landing_ok
+        return not self.violations
 
 
 @dataclass
@@ -145,7 +151,6 @@ def valve_kind(name: str) -> str:
 def recompute_events(run: Run, drive_threshold: float = 0.05) -> list[Event]:
     """Transitions found in the plant trace, with their measured metrics."""
     p, lim = run.params.actuator, run.params.limits
-    dt = np.diff(run.t, append=run.t[-1] + (run.t[-1] - run.t[-2] if len(run.t) > 1 else 0))
     speed_at = lambda t: float(np.interp(t, run.engine_t, run.speed)) if len(run.engine_t) else float('nan')  # noqa: E731
     events = []
     for j, name in enumerate(run.valves):
@@ -166,9 +171,10 @@ def recompute_events(run: Run, drive_threshold: float = 0.05) -> list[Event]:
             w0 = prev_land + int(np.argmax(drive[prev_land:d + 1])) if drive[prev_land:d + 1].any() else d
             stop = dep[i + 1] + 1 if i + 1 < dep.size else len(run.t)
             w1 = _next_drive_start(drive, e, stop)
-            sl = slice(w0, w1)
-            ohm = float(np.sum(p.R * run.current[sl, j] ** 2 * dt[sl]))
-            sup = float(np.sum(run.voltage[sl, j] * run.current[sl, j] * dt[sl]))
+            # the steps into samples w0 .. w1-1: a sample's voltage is the drive's over the step into it
+            sl = slice(max(w0 - 1, 0), w1)
+            ohm = float(ohmic_loss(p, run.t[sl], run.current[sl, j]))
+            sup = float(supply_energy(run.params.drive, run.t[sl], run.voltage[sl, j], run.current[sl, j], held=True))
             ts = float(t_5_95(run.t[d:e + 1], run.lift[d:e + 1, j], p.full_lift, opening))
             rpm = speed_at(run.t[d])
             events.append(Event(name, valve_kind(name), 'open' if opening else 'close', float(run.t[d]), rpm,

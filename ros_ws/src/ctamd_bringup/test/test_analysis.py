@@ -78,3 +78,15 @@ def test_limits_fail_when_exceeded_and_reports_match():
                       e.landing_velocity, e.landing_limit, e.ohmic_loss, 0.0, 0.0, 0.0) for e in ev]
     pairs = match_events(reported, ev)
     assert len(pairs) == 2 and all(r.direction == m.direction for r, m in pairs)
+
+
+def test_supply_energy_follows_the_drive_topology():
+    """A single switch at +2 V in the −1 carried sense runs at d = (−2 + 24)/48: the bus gives
+    d·24 V·10 A over the same 100 steps, nothing back (the driver's rule, ctamd_model's)."""
+    import dataclasses
+
+    from ctamd_model import DriveParams
+    run = _run()
+    run = dataclasses.replace(run, params=dataclasses.replace(run.params, drive=DriveParams(topology='single_switch')))
+    for e in recompute_events(run):
+        assert e.supply_energy == pytest.approx((22.0 / 48.0) * 24.0 * 10 * 100 * DT, rel=1e-9)
