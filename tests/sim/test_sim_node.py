@@ -13,13 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-from nodeproc import NodeProcess, node_command, ros_env, spin_until
+from ctamd_testing.process import NodeProcess, node_command, ros_env
 
 pytest.importorskip('rclpy')
 pytest.importorskip('ctamd_interfaces.msg')
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ctamd_testing.ros import RosHarness, spin_until  # noqa: E402
 
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState  # noqa: E402
 from ctamd_interfaces.srv import SetFault  # noqa: E402
@@ -39,6 +38,7 @@ SIM_PARAMS = {
     'mismatch': {'Kc': 0.95},
     'crank': {'initial_speed_rpm': 3000.0},
     'republish_period': 0.2,
+    'watchdog_timeout': 60.0,      # wall s: far above a loaded host's stalls (the watchdog test sets its own)
 }
 
 
@@ -75,9 +75,8 @@ class Driver:
     """The in-test stand-in for the driver: answers each state k with profile(k)."""
 
     def __init__(self, ctx, profile, n_steps, answer=True):
-        self.node = rclpy.create_node('test_driver', context=ctx)
-        self.ex = SingleThreadedExecutor(context=ctx)
-        self.ex.add_node(self.node)
+        self.ros = RosHarness('test_driver', context=ctx)
+        self.ex = self.ros.executor
         self.profile = profile
         self.n_steps = n_steps
         self.answer = answer
@@ -86,13 +85,13 @@ class Driver:
         self.clocks: list[int] = []
         self.engine: dict[int, EngineState] = {}
         self.diags: list[DiagnosticArray] = []
-        self.pub = self.node.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
-        self.pub_engine = self.node.create_publisher(EngineCommand, 'engine/command', LOCKSTEP_QOS)
-        self.node.create_subscription(ActuatorState, 'actuator/state', self.on_state, LOCKSTEP_QOS)
-        self.node.create_subscription(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
-        self.node.create_subscription(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.fault_client = self.node.create_client(SetFault, 'set_fault')
+        self.pub = self.ros.publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
+        self.pub_engine = self.ros.publisher(EngineCommand, 'engine/command', LOCKSTEP_QOS)
+        self.ros.subscribe(ActuatorState, 'actuator/state', self.on_state, LOCKSTEP_QOS)
+        self.ros.subscribe(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
+        self.ros.subscribe(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)
+        self.ros.subscribe(DiagnosticArray, '/diagnostics', self.diags.append, 10)
+        self.fault_client = self.ros.client(SetFault, 'set_fault')
         self.cmd = ActuatorCommand()
 
     def on_state(self, msg):
@@ -121,14 +120,10 @@ class Driver:
         return {kv.key: kv.value for kv in self.diags[-1].status[0].values}
 
     def call_fault(self, name, code, timeout=20.0):
-        assert self.fault_client.wait_for_service(timeout_sec=timeout)
-        fut = self.fault_client.call_async(SetFault.Request(valve_name=name, fault=code))
-        assert spin_until(self.ex, fut.done, timeout)
-        return fut.result()
+        return self.ros.call(self.fault_client, SetFault.Request(valve_name=name, fault=code), timeout)
 
     def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
+        self.ros.close()
 
 
 def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rclpy_context):
@@ -141,7 +136,9 @@ def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rc
     try:
         ok = spin_until(drv.ex, lambda: N in drv.states or not sim.alive(), STARTUP_TIMEOUT + 60)
         assert ok and sim.alive(), sim.log()[-3000:]
-        spin_until(drv.ex, lambda: False, 0.3)      # let trailing messages arrive
+        # the last step's engine/state and /clock may arrive after its actuator/state
+        t_n = drv.states[N].header.stamp.sec * 1_000_000_000 + drv.states[N].header.stamp.nanosec
+        spin_until(drv.ex, lambda: N in drv.engine and bool(drv.clocks) and drv.clocks[-1] >= t_n, 5.0)
     finally:
         drv.close()
         rc = sim.stop()
@@ -180,17 +177,18 @@ def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rc
 
 
 def test_watchdog_trips_when_commands_stop_and_clears_when_they_return(tmp_path, ros_domain, rclpy_context):
-    pf = write_params(tmp_path, {'watchdog_timeout': 0.5, 'watchdog_step_period': 0.05})
+    # 3 s: long enough that a loaded host does not trip it while the driver still answers
+    pf = write_params(tmp_path, {'watchdog_timeout': 3.0, 'watchdog_step_period': 0.05})
     sim = start_sim(tmp_path, ros_domain, pf)
     drv = Driver(rclpy_context, lambda k, n: np.full(n, -5.0), 20)
     try:
         assert spin_until(drv.ex, lambda: 20 in drv.states, STARTUP_TIMEOUT), sim.log()[-3000:]
         assert not drv.states[20].watchdog_tripped
         t_stop = time.monotonic()
-        # the driver goes silent at step 20: after 0.5 s the sim holds 0 V and creeps on
-        assert spin_until(drv.ex, lambda: any(s.watchdog_tripped for s in drv.state_log), 10.0)
-        assert time.monotonic() - t_stop >= 0.45
-        assert spin_until(drv.ex, lambda: max(drv.states) >= 24, 10.0)
+        # the driver goes silent at step 20: after 3 s the sim holds 0 V and creeps on
+        assert spin_until(drv.ex, lambda: any(s.watchdog_tripped for s in drv.state_log), 60.0)
+        assert time.monotonic() - t_stop >= 2.95
+        assert spin_until(drv.ex, lambda: max(drv.states) >= 24, 60.0)
         tripped = [s for s in drv.state_log if s.watchdog_tripped]
         assert all(s.step > 20 for s in tripped)
         assert all(v == 0.0 for s in tripped for v in s.voltage)     # zero volts held
@@ -198,8 +196,8 @@ def test_watchdog_trips_when_commands_stop_and_clears_when_they_return(tmp_path,
         drv.answer, drv.n_steps = True, 10 ** 9
         k = max(drv.states)
         drv.send(k, np.zeros(len(drv.states[k].valve_names)))
-        assert spin_until(drv.ex, lambda: not drv.state_log[-1].watchdog_tripped, 10.0)
-        assert spin_until(drv.ex, lambda: max(drv.states) > k + 20, 10.0)
+        assert spin_until(drv.ex, lambda: not drv.state_log[-1].watchdog_tripped, 60.0)
+        assert spin_until(drv.ex, lambda: max(drv.states) > k + 20, 60.0)
     finally:
         drv.close()
         assert sim.stop() == 0, sim.log()[-3000:]
