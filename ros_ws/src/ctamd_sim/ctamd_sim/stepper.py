@@ -55,11 +55,13 @@ def make_stepper(backend: str, plant: Plant, drive: Drive, dt: float, substeps: 
     return cls(plant, drive, dt, substeps, check_trip)
 
 
-class NumpyStepper:
-    name = 'numpy'
-
+class _Stepping:
     def __init__(self, plant: Plant, drive: Drive, dt: float, substeps: int, check_trip):
         self.plant, self.drive, self.dt, self.nsub, self.check_trip = plant, drive, dt, substeps, check_trip
+
+
+class NumpyStepper(_Stepping):
+    name = 'numpy'
 
     def step(self, voltage, t0, tripped, open_circuit):
         plant, drive, dt, nsub = self.plant, self.drive, self.dt, self.nsub
@@ -86,11 +88,11 @@ class NumpyStepper:
         return th, sensors.omega(pl.om), pl.I.copy(), lift(pl.p, th), pl.latched == SEAT, pl.latched == STOP
 
 
-class NumbaStepper:
+class NumbaStepper(_Stepping):
     name = 'numba'
 
     def __init__(self, plant: Plant, drive: Drive, dt: float, substeps: int, check_trip):
-        self.plant, self.drive, self.dt, self.nsub, self.check_trip = plant, drive, dt, substeps, check_trip
+        super().__init__(plant, drive, dt, substeps, check_trip)
         n = plant.n
         self._ev = np.zeros(n, dtype=bool)
         self._zeros = np.zeros(n)
