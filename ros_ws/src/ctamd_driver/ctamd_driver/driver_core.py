@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ctamd_model import SuiteParams
+from ctamd_model.equations import coil_voltage
 
 from .config import DriverConfig
 from .controller import IterativeLearning, TrackingController
@@ -588,7 +589,8 @@ class DriverCore:
             for i in np.flatnonzero(pre).tolist():
                 i0 = self.plan[i].sample(0).current
                 rem = max(int(-self.j[i]), 1) * self.dt
-                vv = fm.R * i0 + fm.L * (i0 - est.current[i]) / rem
+                # the coil equation at rest (ω = 0): R·I₀ + L·ΔI/Δt over the steps left
+                vv = coil_voltage(0.0, 0.0, i0, fm.L * (i0 - est.current[i]) / rem, fm.Pv)
                 v[i] = min(max(vv, -bus), bus)
                 i_ref[i] = i0
             self.controller.reset(pre)
