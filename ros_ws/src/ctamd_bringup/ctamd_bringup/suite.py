@@ -124,6 +124,11 @@ def write_run_params(base: str | Path, out: str | Path, *, method: str | None = 
             # onto it on the weak cogging there: allow 5 ms, not 1 ms, after the
             # plan's end before the supervisor calls it a missed landing.
             drv.setdefault('supervisor', {}).setdefault('landing_timeout_s', 5.0e-3)
+    # The planner presolves its own `method`: make it the one the driver will ask for, so a
+    # baseline or reference run does not spend its start-up solving the Nelder-Mead grid.
+    asked = (doc.get('driver') or {}).get('ros__parameters', {}).get('plan_method')
+    if asked:
+        doc.setdefault('planner', {}).setdefault('ros__parameters', {})['method'] = asked
     if initial_rpm:
         sim = doc.setdefault('sim', {}).setdefault('ros__parameters', {})
         sim.setdefault('crank', {})['initial_speed_rpm'] = float(initial_rpm)
