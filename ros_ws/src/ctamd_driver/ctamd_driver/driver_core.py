@@ -39,6 +39,7 @@ from .config import DriverConfig
 from .controller import IterativeLearning, TrackingController
 from .events import EventMetrics, EventRecorder
 from .fastmodel import FastModel, finite_or
+from .log_throttle import LogThrottle
 from .observer import StateObserver
 from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
 from .supervisor import Supervisor, fault_names
@@ -158,6 +159,8 @@ class DriverCore:
                          'nan_states': 0, 'missed_openings': 0, 'late_closings': 0, 'events': 0,
                          'events_within_limits': 0, 'faults': 0, 'no_covering_plan_steps': 0}
         self.log: list[str] = []
+        # lines that repeat every engine cycle: the first of a window of driver time, then a summary
+        self.throttle = LogThrottle(window_s=2.0)
         self.state: dict = {}
         self.last_voltage = np.zeros(n)
         self._engine = None
@@ -261,6 +264,13 @@ class DriverCore:
     def zero_command(self) -> np.ndarray:
         return np.zeros(self.n)
 
+    def _throttled(self, kind: str, t: float, line: str, subject: str):
+        self.log.extend(self.throttle.note(kind, t, line, subject))
+
+    def flush_log(self):
+        """The pending summaries of throttled lines, now (at the end of a run)."""
+        self.log.extend(self.throttle.flush(0.0, force=True))
+
     def pop_events(self) -> list[EventMetrics]:
         ev, self.events = self.events, []
         return ev
@@ -309,6 +319,9 @@ class DriverCore:
         self.plan[i] = None
         self.safe_close[i] = False
         self.events.append(m)
+        if not m.within_limits:
+            self._throttled('outside the limits', t, f'{m.valve_name} {m.direction}: outside the limits (5-95 '
+                            f'{m.t_5_95 * 1e3:.3f} ms, landing {m.landing_velocity:.3f} m/s) {m.note}', m.valve_name)
         self.counters['events'] += 1
         self.counters['events_within_limits'] += int(m.within_limits)
         return m
@@ -373,6 +386,8 @@ class DriverCore:
             self.supervisor.heartbeat(now)
         engine = self._engine_at(m, engine)
         s = self._measure(m)
+        if s.t >= self.throttle.next_due:
+            self.log.extend(self.throttle.flush(s.t))
         est = self._observe(s)
         self._advance(s, est)
         ref = self._reference(est)
@@ -538,7 +553,8 @@ class DriverCore:
                 continue
             self.counters['missed_openings'] += 1
             why = 'no covering plan' if not can_open[i] else 'not latched or late'
-            self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
+            self._throttled(f'openings skipped ({why})', s.t,
+                            f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})', self.names[i])
         for i in np.flatnonzero(dec.start_open).tolist():
             self._begin(i, self._lock[i], True, s.t, est.lift_meas[i], est.current[i], engine, dec.event_deg[i],
                         dec.late_deg[i])

@@ -133,10 +133,8 @@ class DriverNode(Node):
     def _publish_event(self, e):
         self.pub_ev.publish(convert.valve_event(e))
         self.events_out['events'] += 1
-        if not e.within_limits:
+        if not e.within_limits:           # logged by the core, throttled
             self.events_out['events_out_of_limits'] += 1
-            self.get_logger().warning(f'{e.valve_name} {e.direction}: outside the limits (5-95 {e.t_5_95 * 1e3:.3f} '
-                                      f'ms, landing {e.landing_velocity:.3f} m/s) {e.note}')
 
     def _on_engine(self, msg: EngineState):
         eng = convert.engine_input(msg)
@@ -198,6 +196,9 @@ class DriverNode(Node):
 
 
 def _final_counters(node: DriverNode):
+    if node.core is not None:           # the summaries of throttled lines still pending
+        node.core.flush_log()
+        node._drain_log()
     # the last /diagnostics may be up to a period old
     print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
 
