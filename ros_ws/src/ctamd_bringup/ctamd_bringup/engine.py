@@ -3,14 +3,16 @@
 Runs the whole suite (recorder, planner, sim, driver, speed profile) under the
 process supervisor with one engine YAML, records a bag, analyses it, and
 prints where the bag, CSV and plots are.  ``--compare`` runs the baseline
-trajectory too and compares the two runs.  Ctrl-C stops every node in order
-(the recorder last, so the bag closes cleanly) and keeps the bag.
+trajectory too and compares the two runs.  Ctrl-C, SIGTERM or SIGHUP, once or
+repeatedly, stops every node in order (the recorder last, so the bag closes
+cleanly), keeps the bag and exits with 128 + the signal.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import re
+import signal
 import sys
 import time
 from datetime import datetime
@@ -21,7 +23,7 @@ from ctamd_testing.process import ros_env
 
 from .profile import ProfileError, SpeedProfile
 from .suite import METHODS, default_params_file, stop_order, suite_nodes, write_run_params
-from .supervisor import Supervisor
+from .supervisor import Interrupted, StopSignals, Supervisor
 
 DEFAULT_PROFILE = '1500:0.16,3000:0.08,6000~0.1,6000:0.1'
 
@@ -32,15 +34,20 @@ def _progress(log: Path, seen: int, echo) -> int:
         return seen
     lines = log.read_text(errors='replace').splitlines()
     for line in lines[seen:]:
-        m = re.search(r'\] (t=.*|playing .*|profile finished.*)$', line)
+        m = re.search(r'\]:? (t=.*|playing .*|profile finished.*)$', line)
         if m:
             echo(f'[engine] {m.group(1)}')
     return len(lines)
 
 
 def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, params: Path,
-             timeout: float, echo=print) -> tuple[str, Path]:
-    """One supervised run; returns (outcome, bag path)."""
+             timeout: float, echo=print, signals: StopSignals | None = None) -> tuple[str, Path]:
+    """One supervised run; returns (outcome, bag path).
+
+    ``signals``: the main job's StopSignals (a stop signal during the run ends it as
+    'interrupted'; none interrupts the stop of the nodes).
+    """
+    signals = signals or StopSignals()
     run_dir.mkdir(parents=True, exist_ok=True)
     run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology,
                                   initial_rpm=SpeedProfile.load(profile).speed(0.0))
@@ -65,13 +72,20 @@ def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, 
             if time.monotonic() > deadline:
                 echo(f'[engine] run exceeded {timeout:.0f} s wall time; stopping')
                 break
-    except KeyboardInterrupt:
-        echo('\n[engine] Ctrl-C: stopping the suite (the bag is kept)')
+    except KeyboardInterrupt as e:
+        echo(f'\n[engine] {_what(e)}: stopping the suite (the bag is kept)')
         outcome = 'interrupted'
     finally:
-        sup.stop(stop_order(nodes))
+        with signals.shielded():
+            sup.stop(stop_order(nodes))
+    if signals.first is not None:          # (also when it came during the stop)
+        outcome = 'interrupted'
     echo(f'[engine] run {outcome} after {time.monotonic() - t0:.1f} s wall; bag: {bag}')
     return outcome, bag
+
+
+def _what(e: BaseException) -> str:
+    return 'Ctrl-C' if not isinstance(e, Interrupted) or e.signum == signal.SIGINT else str(e)
 
 
 def main(argv=None):
@@ -95,24 +109,39 @@ def main(argv=None):
         ap.error(f'no such parameter file: {params}')
     out = a.out or Path('runs') / datetime.now().strftime('%Y%m%d_%H%M%S')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    with StopSignals() as signals:
+        try:
+            return _main(a, params, out, signals)
+        except KeyboardInterrupt as e:          # between the runs' supervised parts: no node runs
+            print(f'\n[engine] {_what(e)}: stopped', flush=True)
+            return signals.exit_code or 130
+
+
+def _main(a, params, out: Path, signals: StopSignals) -> int:
     t0 = time.monotonic()
     methods = [a.method] + (['baseline'] if a.compare and a.method != 'baseline' else [])
     bags = []
     for method in methods:
         print(f'[engine] === {method} run: profile {a.profile} ===', flush=True)
         outcome, bag = run_once(out / method, profile=a.profile, method=method, topology=a.topology,
-                                params=Path(params), timeout=a.timeout)
+                                params=Path(params), timeout=a.timeout, signals=signals)
         if outcome == 'interrupted':
             print(f'[engine] interrupted; the bag so far is readable: {bag}')
-            return 130
+            return signals.exit_code or 130
         if outcome != 'done':
             print(f'[engine] run failed ({outcome}); logs in {out / method / "logs"}', file=sys.stderr)
             return 1
         bags.append(bag)
-    from .analyze import analyse, compare
-    results = [analyse(bag, bag.parent / 'analysis') for bag in bags]
-    if len(results) == 2:
-        compare(*results, out / 'compare')
+    try:
+        from .analyze import analyse, compare
+        results = [analyse(bag, bag.parent / 'analysis') for bag in bags]
+        if len(results) == 2:
+            compare(*results, out / 'compare')
+    except KeyboardInterrupt as e:
+        print(f'\n[engine] {_what(e)} during the analysis: analysis stopped (the runs are complete; '
+              f'analyse them later with `ros2 run ctamd_bringup analyze BAG`): '
+              + ', '.join(str(b) for b in bags), flush=True)
+        return signals.exit_code or 130
     print(f'\n[engine] done in {time.monotonic() - t0:.0f} s wall. Run folder: {out}')
     for bag in bags:
         print(f'  bag: {bag}\n  csv/plots: {bag.parent / "analysis"}')

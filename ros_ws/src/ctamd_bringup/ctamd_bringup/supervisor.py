@@ -9,6 +9,10 @@ required).  No rclpy here: it supervises processes, not ROS entities.
 """
 from __future__ import annotations
 
+import os
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,3 +119,80 @@ class Supervisor:
     def __exit__(self, *exc):
         self.stop()
 
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(KeyboardInterrupt):
+    """The main job was asked to stop: Ctrl-C, SIGTERM or SIGHUP (``signum``)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class StopSignals:
+    """Ctrl-C, SIGTERM and SIGHUP all stop the main job the same way, whenever and however often sent.
+
+    The first one raises :class:`Interrupted` where the job is (unless inside
+    :meth:`shielded`, where it is only recorded); every later one is only noted,
+    so nothing interrupts the supervisor while it stops the nodes and the
+    recorder closes the bag.  Python's defaults would end the job at once on
+    SIGTERM or SIGHUP, and a second Ctrl-C in the middle of the stop: both left
+    nodes running (they sit in process groups of their own).
+    """
+
+    def __init__(self):
+        self.first: int | None = None
+        self._shielded = 0
+        self._old: dict = {}
+
+    @property
+    def exit_code(self) -> int | None:
+        """128 + the first signal, as a shell reports a job a signal ended."""
+        return None if self.first is None else 128 + self.first
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def shielded(self):
+        """A context in which a first signal is recorded but not raised (the stop itself)."""
+        return _Shield(self)
+
+    def _handle(self, signum, frame):
+        name = signal.Signals(signum).name
+        if self.first is None:
+            self.first = signum
+            if not self._shielded:
+                raise Interrupted(signum)
+            _note(f'[engine] {name}: stopping the suite once the current stop is done')
+        else:
+            # print() is not reentrant: a handler writes to the descriptor
+            _note(f'[engine] {name} again: still stopping the nodes and closing the bag, please wait')
+
+
+class _Shield:
+    def __init__(self, signals: StopSignals):
+        self.signals = signals
+
+    def __enter__(self):
+        self.signals._shielded += 1
+
+    def __exit__(self, *exc):
+        self.signals._shielded -= 1
+
+
+def _note(msg: str):
+    try:
+        os.write(sys.stdout.fileno(), (msg + '\n').encode())
+    except (OSError, ValueError):
+        pass
