@@ -161,6 +161,7 @@ class DriverCore:
         self.log: list[str] = []
         # lines that repeat every engine cycle: the first of a window of driver time, then a summary
         self.throttle = LogThrottle(window_s=2.0)
+        self._dwell_warned: dict[tuple, float] = {}      # (kind, rpm) -> the dwell deg warned of
         self.state: dict = {}
         self.last_voltage = np.zeros(n)
         self._engine = None
@@ -207,10 +208,14 @@ class DriverCore:
         return spacing - need_s * 6.0 * rpm
 
     def _check_dwell(self, kind, rpm):
-        if kind not in self.kinds:
+        # Judge a speed once both of its own plans are in (the covering ones at rpm then): what
+        # the store held when the first came (a slower speed's close plan) depends on arrival order.
+        if kind not in self.kinds or not all(
+                any(p.engine_speed_rpm == rpm for p in self.store.plans(kind, d)) for d in ('open', 'close')):
             return
         d = self.dwell_deg(kind, rpm)
-        if math.isfinite(d) and d < 0:
+        if math.isfinite(d) and d < 0 and self._dwell_warned.get((kind, rpm)) != round(d, 1):
+            self._dwell_warned[(kind, rpm)] = round(d, 1)
             self.log.append(f'{kind} plans at {rpm:g} rpm do not fit the valve timing: closings will start up to '
                             f'{-d:.1f} crank deg late (widen the open-close spacing or shorten '
                             f'limits.max_total_crank_deg)')
