@@ -56,8 +56,9 @@ def bench_node(sim_names, steps):
     import rclpy
     from ctamd_interfaces.msg import ActuatorState, EngineState
     from ctamd_sim.engine_sim import EngineSim
+    from ctamd_runtime.network import isolate
     from ctamd_testing.domain import free_domain
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    isolate(os.environ)
     os.environ.setdefault('ROS_DOMAIN_ID', str(free_domain()))
     rclpy.init()
     from rclpy.parameter import Parameter

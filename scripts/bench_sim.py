@@ -82,6 +82,7 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
     from rclpy.parameter import Parameter
 
     from ctamd_sim.sim_node import LOCKSTEP_QOS
+    from ctamd_runtime.network import isolate
     from ctamd_testing.domain import free_domain, release
     from ctamd_testing.process import NodeProcess, node_command, ros_env
     from ctamd_testing.ros import RosHarness
@@ -89,7 +90,7 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
     results = []
     for rep in range(repeats):
         domain = free_domain()
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        isolate(os.environ)
         params = {'substeps': substeps, 'watchdog_timeout': 30.0, 'backend': backend}
         if lean:
             params.update(parameter_services=False, start_type_description_service=False)

@@ -9,8 +9,11 @@
 #     put share/ament_index there and nothing else sets it);
 #   * ros_ws/install/setup.bash (PYTHONPATH, LD_LIBRARY_PATH of the generated
 #     interface libraries, AMENT_PREFIX_PATH of the workspace packages);
-#   * RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-#     (never let discovery leave this machine); ROS_DOMAIN_ID is left as it is
+#   * RMW_IMPLEMENTATION=rmw_fastrtps_cpp and DDS confined to this machine: the
+#     Fast DDS loopback profile (FASTRTPS_DEFAULT_PROFILES_FILE, UDP on 127.0.0.1
+#     + shared memory) with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (LOCALHOST
+#     with the profile reopens 0.0.0.0; see ctamd_runtime/network.py). Left alone
+#     under CTAMD_ALLOW_NETWORK=1. ROS_DOMAIN_ID is left as it is
 #     (unset, a node uses domain 0; scripts/test.sh and run_engine.sh pick a
 #     free domain of their own unless it is set).
 # Safe under `set -u`/`set -e` callers; returns non-zero if nothing was found.
@@ -72,7 +75,13 @@ if [ "$_ctamd_rc" = 0 ]; then
   else
     echo "[env] ros_ws is not built yet (run bash scripts/setup.sh); only the base ROS packages are available" >&2
   fi
-  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+  if [ "${CTAMD_ALLOW_NETWORK:-}" != 1 ]; then
+    _ctamd_profile="$CTAMD_ROOT/ros_ws/install/ctamd_runtime/share/ctamd_runtime/config/fastdds_loopback.xml"
+    [ -f "$_ctamd_profile" ] || _ctamd_profile="$CTAMD_ROOT/ros_ws/src/ctamd_runtime/config/fastdds_loopback.xml"
+    export FASTRTPS_DEFAULT_PROFILES_FILE="$_ctamd_profile"
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
+    unset ROS_LOCALHOST_ONLY _ctamd_profile
+  fi
 fi
 
 unset -f _ctamd_prepend

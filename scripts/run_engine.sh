@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 # shellcheck disable=SC1091
 source scripts/env.sh
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# env.sh confined DDS to this machine (the loopback profile); node logs, ROS_LOG_DIR
+# included, go to the run folder (<out>/<method>/logs).
 # A domain of our own unless the caller chose one (two runs in one domain cross-talk):
 # a free one (no bound Fast DDS port, no live lease), leased to this PID, which exec keeps.
 if [ -z "${CTAMD_KEEP_DOMAIN:-}" ]; then

@@ -11,6 +11,7 @@
 #   bash scripts/test.sh -k planner -x        extra pytest arguments
 #   bash scripts/test.sh tests/test_foo.py    only these paths
 #
+# ROS log files (ROS_LOG_DIR) go to this run's temporary folder, not ~/.ros/log.
 # Knobs: CTAMD_TEST_TIMEOUT (per-test timeout in s, default 600),
 #        CTAMD_SKIP_SETUP=1 (do not run setup.sh first).
 # Exits non-zero when pytest fails or collects no tests (pytest's exit 5).
@@ -37,9 +38,9 @@ else
   ROS_DOMAIN_ID="$(python -m ctamd_testing.domain --owner $$)"
   export ROS_DOMAIN_ID
 fi
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# env.sh set the network isolation (the Fast DDS loopback profile); every node checks it
 export PYTHONDONTWRITEBYTECODE=1
-log "ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE RMW_IMPLEMENTATION=$RMW_IMPLEMENTATION ($CTAMD_ROS_ROUTE)"
+log "ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-} FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-} RMW_IMPLEMENTATION=$RMW_IMPLEMENTATION ($CTAMD_ROS_ROUTE)"
 
 # Suites: the paths given on the command line (one pytest run), else one
 # pytest run per test folder: each ros_ws/src/PKG/test, each tests/SUB/ and the
@@ -76,6 +77,7 @@ fi
 
 results="$(mktemp -d)"
 trap 'rm -rf "$results"' EXIT
+export ROS_LOG_DIR="$results/ros_log"
 failed_suites=()
 n=0
 for suite in "${suites[@]}"; do

@@ -21,7 +21,7 @@ LOADED_HOST_WATCHDOG_S = 60.0
 @pytest.fixture(autouse=True)
 def ros_domain(monkeypatch):
     d = free_domain()
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SYSTEM_DEFAULT')   # with the loopback profile (env.sh)
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
     yield d
     release(d)

@@ -17,6 +17,7 @@ from datetime import datetime
 from pathlib import Path
 
 from ctamd_model import TOPOLOGIES
+from ctamd_runtime.network import isolate
 from ctamd_testing.process import ros_env
 
 from .profile import ProfileError, SpeedProfile
@@ -94,7 +95,7 @@ def main(argv=None):
     if not Path(params).exists():
         ap.error(f'no such parameter file: {params}')
     out = a.out or Path('runs') / datetime.now().strftime('%Y%m%d_%H%M%S')
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    isolate(os.environ)
     t0 = time.monotonic()
     methods = [a.method] + (['baseline'] if a.compare and a.method != 'baseline' else [])
     bags = []

@@ -7,11 +7,12 @@ import tempfile
 from pathlib import Path
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from ctamd_bringup.profile import SpeedProfile
+from ctamd_runtime.network import isolate, opted_out
 from ctamd_bringup.suite import default_params_file, suite_nodes, write_run_params
 
 ARGS = {
@@ -37,7 +38,12 @@ def _nodes(context):
             for s in suite_nodes(profile=arg['profile'] or None, bag_path=bag)]
 
 
+def _isolation():
+    """The Fast DDS loopback profile for every node (ctamd_runtime.network; none under CTAMD_ALLOW_NETWORK=1)."""
+    return [] if opted_out() else [SetEnvironmentVariable(k, v) for k, v in isolate({}).items()]
+
+
 def generate_launch_description():
     return LaunchDescription(
         [DeclareLaunchArgument(k, default_value=v, description=d) for k, (v, d) in ARGS.items()]
-        + [OpaqueFunction(function=_nodes)])
+        + _isolation() + [OpaqueFunction(function=_nodes)])

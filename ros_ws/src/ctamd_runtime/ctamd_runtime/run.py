@@ -36,6 +36,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from .network import require_isolation
 from .schema import ConfigError, Param, Schema
 
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
@@ -156,6 +157,7 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     is destroyed (wait for workers, flush, print final counters).
     """
     config_errors = tuple(config_errors) + (ConfigError, ParameterException, ParameterUninitializedException)
+    require_isolation(name)           # exits 2 (one line) before DDS starts if it could leave this machine
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}

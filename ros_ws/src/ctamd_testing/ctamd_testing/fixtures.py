@@ -10,9 +10,11 @@ import os
 
 import pytest
 
+from ctamd_runtime.network import isolate
+
 from .domain import free_domain, release
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # this pytest process too
+isolate(os.environ)   # this pytest process too
 
 
 @pytest.fixture

@@ -2,8 +2,8 @@
 
 Used by the tests, the benchmarks and the bringup supervisor alike.
 
-- :func:`ros_env` — a child's environment: discovery confined to this machine
-  (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), its ROS_DOMAIN_ID, Fast DDS,
+- :func:`ros_env` — a child's environment: DDS confined to this machine (the
+  loopback profile of ctamd_runtime.network.isolate), its ROS_DOMAIN_ID, Fast DDS,
   unbuffered Python output (so a log is complete when the node dies).
 - :func:`executable_path` / :func:`node_command` — where ``ros2 run PKG EXE``
   finds a node (<prefix>/lib/<pkg>/<exe>, from the ament index).
@@ -26,8 +26,8 @@ from pathlib import Path
 
 def ros_env(domain_id: int | None = None, extra: dict | None = None) -> dict:
     """This process's environment with the network rule enforced (and ``domain_id``, if given)."""
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from ctamd_runtime.network import isolate
+    env = isolate(dict(os.environ))
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
     if domain_id is not None:
@@ -93,6 +93,8 @@ class NodeProcess:
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> 'NodeProcess':
+        if self.log_path and 'ROS_LOG_DIR' not in self.env:     # rcl's log files: beside ours, not ~/.ros/log
+            self.env = dict(self.env, ROS_LOG_DIR=str(self.log_path.parent / 'ros'))
         out = open(self.log_path, 'ab' if self.append else 'wb') if self.log_path else subprocess.DEVNULL
         try:
             self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,

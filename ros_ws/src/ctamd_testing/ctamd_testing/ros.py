@@ -20,9 +20,11 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from ctamd_runtime.network import isolate
+
 from . import diagnostics as _diag
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # the network rule for this process's nodes too
+isolate(os.environ)   # the network rule for this process's nodes too
 
 
 def spin_until(executor, predicate, timeout: float, step: float = 0.05) -> bool:

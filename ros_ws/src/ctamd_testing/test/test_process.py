@@ -17,8 +17,9 @@ def child(tmp_path, code, **kw):
 
 
 def test_ros_env_keeps_discovery_on_this_machine():
+    from ctamd_runtime.network import refusal
     env = ros_env(17, {'X': '1'})
-    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST' and env['ROS_DOMAIN_ID'] == '17'
+    assert refusal(env) is None and env['ROS_DOMAIN_ID'] == '17'      # the loopback profile, checked
     assert env['PYTHONUNBUFFERED'] == '1' and env['X'] == '1'
 
 
