@@ -1,6 +1,6 @@
 """Process helpers for the driver node tests (driver + sim + planner as real processes).
 
-Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and this run's
+Every process gets the loopback DDS profile (ros_env) and this run's
 ROS_DOMAIN_ID (scripts/test.sh picks a free one; otherwise a free one is
 chosen here).  Processes are ctamd_testing's NodeProcess, stopped by PID with
 SIGINT, then SIGTERM (SIGKILL only if both are ignored); the test's own node is

@@ -1,7 +1,7 @@
 """Fixtures for the planner node tests (planner_node as a real process).
 
 Processes, domains and the rclpy harness are ctamd_testing's: NodeProcess
-(SIGINT → SIGTERM, by PID), ros_env (LOCALHOST discovery, this test's
+(SIGINT → SIGTERM, by PID), ros_env (DDS on loopback, this test's
 ROS_DOMAIN_ID), unique_domain_id (a free, leased domain), RosHarness.
 
 Solving is kept cheap: the node runs with a small Nelder–Mead budget and starts
