@@ -166,9 +166,10 @@ def probe_profile(path: Path, domain: int, host_addr: str) -> Path:
     return path
 
 
-def test_a_participant_on_another_interface_sees_nothing(suite, netns, ros_domain, tmp_path):
+def test_a_participant_on_another_interface_sees_nothing(netns, suite, ros_domain, tmp_path):
     """The namespace probe discovers a plain (unisolated) control talker on this host, so it
-    can reach us at all, but none of the suite's topics and none of their data."""
+    can reach us at all, but none of the suite's topics and none of their data.  The veth
+    exists before the suite starts (as a real network interface does)."""
     procs, ros, states = suite
     ns, host_addr = netns
     env = plain_env(ros_domain)
