@@ -1,10 +1,12 @@
-"""Hostile inputs and real-client signal sequences against real node processes (issue 12)."""
+"""Hostile inputs and real-client signal sequences against real node processes (issue 12).
+
+The process helpers and the rclpy harness are ctamd_testing's."""
 import pytest
 
 pytest.importorskip('rclpy')
 pytest.importorskip('ctamd_interfaces.msg')
 
-from ctamd_testing.fixtures import ros_domain  # noqa: E402,F401
+from ctamd_testing.fixtures import rclpy_context, ros_domain  # noqa: E402,F401
 
 
 @pytest.fixture

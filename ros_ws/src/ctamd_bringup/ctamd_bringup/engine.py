@@ -19,6 +19,7 @@ from datetime import datetime
 from pathlib import Path
 
 from ctamd_model import TOPOLOGIES
+from ctamd_runtime.network import isolate
 from ctamd_testing.process import ros_env
 
 from .profile import ProfileError, SpeedProfile
@@ -108,7 +109,7 @@ def main(argv=None):
     if not Path(params).exists():
         ap.error(f'no such parameter file: {params}')
     out = a.out or Path('runs') / datetime.now().strftime('%Y%m%d_%H%M%S')
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    isolate(os.environ)
     with StopSignals() as signals:
         try:
             return _main(a, params, out, signals)

@@ -5,11 +5,12 @@ The same nodes, in the same order and with the same YAML, as the supervisor
 written to a temporary folder removed when launch exits.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from ctamd_bringup.launch_run import launch_run
+from ctamd_runtime.network import isolate, opted_out
 
 ARGS = {
     'params': ('', 'engine YAML ("" = ctamd_bringup/config/engine.yaml)'),
@@ -29,7 +30,12 @@ def _nodes(context):
             for s in run.nodes]
 
 
+def _isolation():
+    """The Fast DDS loopback profile for every node (ctamd_runtime.network; none under CTAMD_ALLOW_NETWORK=1)."""
+    return [] if opted_out() else [SetEnvironmentVariable(k, v) for k, v in isolate({}).items()]
+
+
 def generate_launch_description():
     return LaunchDescription(
         [DeclareLaunchArgument(k, default_value=v, description=d) for k, (v, d) in ARGS.items()]
-        + [OpaqueFunction(function=_nodes)])
+        + _isolation() + [OpaqueFunction(function=_nodes)])

@@ -56,6 +56,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from .network import require_isolation
 from .schema import ConfigError, Param, Schema
 
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
@@ -252,6 +253,7 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     """
     global _stop
     config_errors = tuple(config_errors) + (ConfigError, ParameterException, ParameterUninitializedException)
+    require_isolation(name)           # exits 2 (one line) before DDS starts if it could leave this machine
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _stop = StopFlag(name)
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
