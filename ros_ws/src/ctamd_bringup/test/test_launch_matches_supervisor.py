@@ -21,12 +21,21 @@ class _Recorder:
         self.args, self.kwargs = args, kwargs
 
 
+class _Declare(_Recorder):
+    pass
+
+
+class _SetEnv(_Recorder):
+    pass
+
+
 def _load_launch(monkeypatch, args):
     launch = types.ModuleType('launch')
     launch.LaunchDescription = _Recorder
     actions = types.ModuleType('launch.actions')
-    actions.DeclareLaunchArgument = _Recorder
+    actions.DeclareLaunchArgument = _Declare
     actions.OpaqueFunction = _Recorder
+    actions.SetEnvironmentVariable = _SetEnv
     subs = types.ModuleType('launch.substitutions')
 
     class LaunchConfiguration:
@@ -47,7 +56,10 @@ def _load_launch(monkeypatch, args):
     spec.loader.exec_module(mod)
     desc = mod.generate_launch_description()
     entities = desc.args[0]
-    declared = {e.args[0]: e.kwargs['default_value'] for e in entities[:-1]}
+    declared = {e.args[0]: e.kwargs['default_value'] for e in entities if isinstance(e, _Declare)}
+    env = dict(e.args for e in entities if isinstance(e, _SetEnv))
+    assert env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'SYSTEM_DEFAULT'     # with the loopback profile:
+    assert env.get('FASTRTPS_DEFAULT_PROFILES_FILE', '').endswith('fastdds_loopback.xml')   # issue 12 item 21
     context = {**declared, **args}
     return entities[-1].kwargs['function'](context)
 
