@@ -8,9 +8,17 @@ waits it re-publishes state k.  Per incoming state the client decides:
 - ``RESEND``: state k again (k = last answered): send the command already
   computed for k, never run the control step twice;
 - ``REJECT``: the valve list or an array size does not match: answer 0 V;
-- ``IGNORE``: older than the last answered step, or no valves known yet;
+- ``IGNORE``: older than the last answered step, more than ``max_step_jump``
+  ahead of it (one bogus index must not move the client out of the sim's
+  reach), or no valves known yet;
 - ``WAIT``: the first state, but fewer than ``wait_for_subscribers`` listen on
   actuator/command (a recorder that must not miss a step): the sim re-sends it.
+
+Resynchronising: ``resync_states`` ignored states in a row whose steps are
+consistent (each 0..``max_step_jump`` after the one before: the sim
+re-sending the state it waits on) are adopted: the last of them is a STEP.
+So a bogus step that was adopted (the first state, or a plausible jump) is
+left behind within a few re-sends, and a restarted sim is followed.
 
 The valves are the configured ones or, when none are configured, those of
 the first state that names any.
@@ -29,14 +37,21 @@ class Action(enum.Enum):
     WAIT = 'wait'
 
 
+MAX_STEP_JUMP = 1_000_000      # steps (50 s at 20 kHz): a larger jump is not the sim's
+RESYNC_STATES = 3              # consistent ignored states in a row that the client follows
+
+
 class LockStepClient:
-    def __init__(self, valve_names: Sequence[str] = (), wait_for_subscribers: int = 1):
+    def __init__(self, valve_names: Sequence[str] = (), wait_for_subscribers: int = 1,
+                 max_step_jump: int = MAX_STEP_JUMP, resync_states: int = RESYNC_STATES):
         self.valve_names: list[str] | None = list(valve_names) or None
         self.wait_for_subscribers = int(wait_for_subscribers)
+        self.max_step_jump, self.resync_states = int(max_step_jump), int(resync_states)
         self.last_step: int | None = None
         self.last_command = None
+        self._ignored: list[int] = []      # the consistent run of ignored steps so far
         self.stats = dict(commands_published=0, states=0, rejected_states=0, step_gaps=0, duplicate_states=0,
-                          old_states=0, commands=0)
+                          old_states=0, commands=0, implausible_steps=0, resyncs=0)
 
     def on_state(self, step: int, valve_names: Sequence[str], sizes: Sequence[int],
                  subscribers: Callable[[], int]) -> Action:
@@ -55,16 +70,30 @@ class LockStepClient:
             return Action.REJECT
         if self.last_step is None and subscribers() < self.wait_for_subscribers:
             return Action.WAIT
-        if self.last_step is not None and step <= self.last_step:
-            if step == self.last_step and self.last_command is not None:
-                st['duplicate_states'] += 1
-                return Action.RESEND
-            st['old_states'] += 1
-            return Action.IGNORE
-        if self.last_step is not None and step != self.last_step + 1:
+        step = int(step)
+        last = self.last_step
+        if last is not None and step == last and self.last_command is not None:
+            st['duplicate_states'] += 1
+            self._ignored.clear()
+            return Action.RESEND
+        if last is not None and not 0 < step - last <= self.max_step_jump:
+            st['old_states' if step <= last else 'implausible_steps'] += 1
+            if not self._follow(step):
+                return Action.IGNORE
+            st['resyncs'] += 1
+        elif last is not None and step != last + 1:
             st['step_gaps'] += 1
-        self.last_step = int(step)
+        self._ignored.clear()
+        self.last_step = step
         return Action.STEP
+
+    def _follow(self, step: int) -> bool:
+        """Add an ignored step to the consistent run (or start a new one); True: resynchronise to it."""
+        run = self._ignored
+        if run and not 0 <= step - run[-1] <= self.max_step_jump:
+            run.clear()
+        run.append(step)
+        return len(run) >= self.resync_states
 
     def answered(self, command):
         """``command`` answers the state just decided (STEP or REJECT): kept for re-sends."""

@@ -49,7 +49,7 @@ def test_resend_duplicate_old_and_gap():
     assert c.on_state(6, NAMES, SIZES, _subs(0)) is Action.STEP
     assert c.on_state(9, NAMES, SIZES, _subs(0)) is Action.STEP
     assert c.stats == dict(commands_published=0, states=6, rejected_states=0, step_gaps=1, duplicate_states=1,
-                           old_states=2, commands=1)
+                           old_states=2, commands=1, implausible_steps=0, resyncs=0)
     assert c.stale_step == 9
 
 
@@ -91,3 +91,38 @@ def test_loop_timer_figures_per_period():
         t.add(s)
     assert t.period(12.0) == {'loop_rate_hz': '1.0', 'max_callback_ms': '3.000', 'mean_callback_ms': '2.000'}
     assert t.period(13.0) == {'loop_rate_hz': '0.0', 'max_callback_ms': '0.000', 'mean_callback_ms': '0.000'}
+
+
+# issue 12 item 13: one state with an absurd step must not wedge the client
+def test_an_implausible_step_jump_is_ignored_and_the_real_steps_go_on():
+    c = LockStepClient(NAMES, wait_for_subscribers=0)
+    for k in range(3):
+        assert c.on_state(k, NAMES, SIZES, _subs(0)) is Action.STEP
+        c.answered(f'cmd{k}')
+    assert c.on_state(2 ** 63, NAMES, SIZES, _subs(0)) is Action.IGNORE
+    assert c.last_step == 2 and c.stats['implausible_steps'] == 1
+    assert c.on_state(3, NAMES, SIZES, _subs(0)) is Action.STEP
+
+
+def test_a_bogus_first_step_is_left_behind_once_the_real_sim_repeats_its_state():
+    """A bogus first state (adopted: nothing to compare it with) is followed by the real sim's state k,
+    re-sent because nobody answers it: after ``resync_states`` consistent states the client follows them."""
+    c = LockStepClient(NAMES, wait_for_subscribers=0)
+    assert c.on_state(2 ** 63, NAMES, SIZES, _subs(0)) is Action.STEP
+    c.answered('bogus')
+    acts = [c.on_state(7, NAMES, SIZES, _subs(0)) for _ in range(c.resync_states)]
+    assert acts[:-1] == [Action.IGNORE] * (c.resync_states - 1) and acts[-1] is Action.STEP
+    assert c.last_step == 7 and c.stats['resyncs'] == 1
+    c.answered('cmd7')
+    assert c.on_state(8, NAMES, SIZES, _subs(0)) is Action.STEP
+
+
+def test_scattered_bad_steps_never_resynchronise():
+    """Resynchronising needs consecutive, mutually consistent states: interleaved junk does not move it."""
+    c = LockStepClient(NAMES, wait_for_subscribers=0)
+    rnd = random.Random(1)
+    for k in range(100):
+        assert c.on_state(k, NAMES, SIZES, _subs(0)) is Action.STEP
+        c.answered(f'cmd{k}')
+        assert c.on_state(rnd.choice([2 ** 63, 2 ** 40, k + 10 ** 7]), NAMES, SIZES, _subs(0)) is Action.IGNORE
+    assert c.last_step == 99 and c.stats['resyncs'] == 0
