@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ctamd_model import SuiteParams
+from ctamd_runtime.speed import speed_command_error
 
 from .config import DriverConfig
 from .controller import IterativeLearning, TrackingController
@@ -213,11 +214,10 @@ class DriverCore:
                             f'limits.max_total_crank_deg)')
 
     def set_speed_command(self, rpm) -> bool:
-        ok = (not isinstance(rpm, bool) and isinstance(rpm, (int, float)) and math.isfinite(rpm)
-              and 0 < rpm <= self.cfg.max_speed_rpm)
-        if not ok:
+        why = speed_command_error(rpm, self.cfg.max_speed_rpm)
+        if why:
             self.counters['rejected_speed_commands'] += 1
-            self.log.append(f'engine-speed command {rpm!r} rejected (must be in (0, {self.cfg.max_speed_rpm}] rpm)')
+            self.log.append(f'engine-speed command rejected: {why}')
             return False
         self.speed_command = float(rpm)
         self.policy.set_target(float(rpm))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from ctamd_model import SuiteParams
+from ctamd_runtime.speed import MAX_SPEED_RPM
 from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
 
 from .controller import ControllerGains
@@ -93,7 +94,7 @@ SCHEMA = Schema('driver', (
     Param('plans.prefetch_rpm', [6000.0], 'speeds to request at start (a covering plan early)', unit='rpm',
           lo=1.0),
     Param('plans.require_digest_match', True, 'reject plans made with another model'),
-    Param('max_speed_rpm', 20000.0, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
+    Param('max_speed_rpm', MAX_SPEED_RPM, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
     Param('controller_state_decimation', 20, 'publish controller_state every N steps (0 = never)', lo=0),
     Param('diagnostics_period', 1.0, '/diagnostics period (wall clock)', unit='s', lo=1e-3),
     Param('stale_check_period', 0.05, 'stale-state watchdog period (wall clock)', unit='s', lo=1e-3),

@@ -37,12 +37,13 @@ node, a fake in tests); ``on_timer`` is called every ``timer_period`` s.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from ctamd_runtime.speed import MAX_SPEED_RPM, speed_command_error
 
 from .faults import FAULT_NAMES, FAULT_NONE
 
@@ -52,7 +53,7 @@ REJECTIONS = ('rejected_stale_step', 'rejected_bad_shape', 'rejected_bad_names')
 # the node parameters LockStepServer takes as they are (its keyword arguments)
 SERVER_PARAMS = ('mode', 'watchdog_timeout', 'watchdog_step_period', 'republish_period',
                  'free_run_real_time_factor', 'free_run_tick', 'joint_states_every', 'engine_state_every',
-                 'wait_for_subscribers')
+                 'wait_for_subscribers', 'max_speed_rpm')
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ class LockStepServer:
     def __init__(self, sim, out: Outputs, *, mode='lock_step', watchdog_timeout=1.0, watchdog_step_period=0.1,
                  republish_period=0.25, free_run_real_time_factor=0.05, free_run_tick=0.01,
                  joint_states_every=10, engine_state_every=1, wait_for_subscribers=1,
-                 subscriber_count: Callable[[], int] = lambda: 0, clock: Callable[[], float] = time.monotonic,
+                 max_speed_rpm=MAX_SPEED_RPM, subscriber_count: Callable[[], int] = lambda: 0, clock: Callable[[], float] = time.monotonic,
                  log=None):
         if mode not in MODES:
             raise ValueError(f"mode must be 'lock_step' or 'free_run', got {mode!r}")
@@ -91,6 +92,7 @@ class LockStepServer:
         self.names = list(sim.valve_names)
         self.n = sim.n_valves
         self.watchdog_timeout = watchdog_timeout
+        self.max_speed_rpm = max_speed_rpm
         self.watchdog_step_period = watchdog_step_period
         self.republish_period = republish_period
         self.js_every, self.es_every = joint_states_every, engine_state_every
@@ -222,9 +224,10 @@ class LockStepServer:
 
     # -- engine speed, faults, reporting -------------------------------------
     def on_engine_command(self, rpm: float) -> bool:
-        if not (math.isfinite(rpm) and rpm > 0):
+        why = speed_command_error(rpm, self.max_speed_rpm)
+        if why:
             self.counters['rejected_engine_commands'] += 1
-            self._warn('engine', f'rejected engine/command speed_rpm={rpm!r}: must be finite and > 0')
+            self._warn('engine', f'rejected engine/command: {why}')
             return False
         self.sim.set_speed_command(rpm)
         return True

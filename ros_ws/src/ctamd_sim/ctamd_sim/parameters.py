@@ -8,6 +8,7 @@ so it is read-only: restart the node to change it.
 from __future__ import annotations
 
 from ctamd_runtime.schema import SHARED, Param, Schema
+from ctamd_runtime.speed import MAX_SPEED_RPM
 
 from . import config
 
@@ -27,6 +28,8 @@ NODE = (
     Param('diagnostics_period', 1.0, 'wall time between /diagnostics messages', unit='s', lo=1e-2, hi=3600.0),
     Param('wait_for_subscribers', 1, 'lock_step: publish the first state only once actuator/state has this many '
           'subscribers (the driver, plus a recorder that must not miss a step)', lo=0, hi=64),
+    Param('max_speed_rpm', MAX_SPEED_RPM, 'engine/command speeds above are rejected (the driver\'s rule)',
+          unit='rpm', lo=1.0),
     Param('parameter_services', True, 'offer the ROS parameter services (ros2 param); false takes 6 services out '
           "of the executor's wait set, for speed (read from the command line / params file before the node "
           'exists)'),

@@ -312,3 +312,19 @@ def test_server_params_are_the_keyword_arguments_the_node_fills():
     from ctamd_sim.lockstep import SERVER_PARAMS
     kw = [p.name for p in inspect.signature(LockStepServer).parameters.values() if p.kind == p.KEYWORD_ONLY]
     assert set(SERVER_PARAMS) == set(kw) - {'subscriber_count', 'clock', 'log'}
+
+
+# issue 12 item 16: the sim validates speed commands with the driver's one rule
+@pytest.mark.parametrize('rpm', [1e9, 1e308, float('inf'), 0.0, True, 'fast', None])
+def test_engine_commands_beyond_the_speed_limit_are_rejected(rpm):
+    r = Rig()
+    assert not r.server.on_engine_command(rpm)
+    assert r.server.counters['rejected_engine_commands'] == 1 and r.sim.speed_command is None
+
+
+def test_sim_and_driver_accept_the_same_speed_commands():
+    from ctamd_runtime.speed import MAX_SPEED_RPM
+    driver = pytest.importorskip('ctamd_driver.driver_core')
+    for rpm in (1.0, 6000.0, MAX_SPEED_RPM, MAX_SPEED_RPM * (1 + 1e-9), 1e9, 1e308, -1.0, float('nan')):
+        core = driver.DriverCore(['cyl1_intake_a', 'cyl1_exhaust_a'])
+        assert Rig().server.on_engine_command(rpm) == core.set_speed_command(rpm), rpm
