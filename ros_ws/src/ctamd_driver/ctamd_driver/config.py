@@ -40,6 +40,7 @@ class DriverConfig:
     prefetch_rpm: tuple = default('plans.prefetch_rpm')
     require_digest_match: bool = default('plans.require_digest_match')
     max_speed_rpm: float = default('max_speed_rpm')           # engine-speed commands above are rejected
+    gas_force_peak: float = default('exhaust_gas_force_peak')  # N an exhaust opening plan may count on
 
     def __post_init__(self):
         dt = self.dt

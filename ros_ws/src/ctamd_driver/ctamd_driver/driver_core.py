@@ -124,7 +124,8 @@ class DriverCore:
         self.store = PlanStore(self.p, self.drive, self.limits, dt,
                                digest=suite.digest() if config.require_digest_match else '',
                                open_ref_fraction=config.timing.open_ref_fraction,
-                               close_ref_fraction=config.timing.close_ref_fraction)
+                               close_ref_fraction=config.timing.close_ref_fraction,
+                               external_torque={('exhaust', 'open'): config.gas_force_peak * self.p.r})
         kinds_used = tuple(k for k in ('intake', 'exhaust') if k in self.kinds)
         self.policy = ReplanPolicy(self.store, config.replan_deadband_rpm, config.replan_deadband_frac,
                                    config.plan_request_timeout, config.plan_retry_min, config.plan_retry_max,

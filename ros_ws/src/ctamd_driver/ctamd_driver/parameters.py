@@ -93,7 +93,7 @@ SCHEMA = Schema('driver', (
     Param('plans.retry_max', 8.0, 'longest retry backoff', unit='s', lo=1e-3),
     Param('plans.prefetch_rpm', [6000.0], 'speeds to request at start (a covering plan early)', unit='rpm',
           lo=1.0),
-    Param('plans.require_digest_match', True, 'reject plans made with another model'),
+    Param('plans.require_digest_match', True, 'reject plans made with another model or without a digest'),
     Param('max_speed_rpm', MAX_SPEED_RPM, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
     Param('controller_state_decimation', 20, 'publish controller_state every N steps (0 = never)', lo=0),
     Param('diagnostics_period', 1.0, '/diagnostics period (wall clock)', unit='s', lo=1e-3),
@@ -113,6 +113,7 @@ CONFIG_PARAMS = {
     'replan_deadband_frac': 'plans.deadband_frac', 'plan_request_timeout': 'plans.request_timeout',
     'plan_retry_min': 'plans.retry_min', 'plan_retry_max': 'plans.retry_max', 'prefetch_rpm': 'plans.prefetch_rpm',
     'require_digest_match': 'plans.require_digest_match', 'max_speed_rpm': 'max_speed_rpm',
+    'gas_force_peak': 'exhaust_gas_force_peak',
 }
 SECTIONS = ('timing', 'gains', 'supervisor')
 

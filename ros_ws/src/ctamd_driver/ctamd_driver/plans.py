@@ -17,8 +17,10 @@ Safe behaviour when the planner is down or errs (documented contract)
   is one, otherwise the fastest one kept), because closing is the way to the
   safe state.  The fastest plan is never evicted.
 - A plan that fails validation is rejected with a reason and counted; the
-  store keeps its previous plans.  Plans made with another model (different
-  params digest, when both are known) are rejected.
+  store keeps its previous plans.  Plans made with another model (a params
+  digest other than the driver's, or none) are rejected unless the digest
+  check is disabled, and so are plans whose current does not produce their
+  motion under the model.
 """
 from __future__ import annotations
 
@@ -138,9 +140,13 @@ class Plan:
         return self
 
 
+TORQUE_TOL_FRAC = 0.05     # of Kc: J·α − T_c − k_f·I a plan may leave unexplained (planner plans: ~1e-12)
+
+
 def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limits: ValveLimits,
                   digest: str = '', lift_tol_frac: float = 0.02, voltage_tol: float = 0.02,
-                  sign_tol: float = 0.05) -> Plan:
+                  sign_tol: float = 0.05, torque_tol_frac: float = TORQUE_TOL_FRAC,
+                  external_torque: float = 0.0) -> Plan:
     """Check a plan; return it or raise PlanError naming the failed check.
 
     Checks: kind/direction names, finite positive speed, ≥ 3 samples of equal
@@ -148,7 +154,11 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
     consistent with the angle, start and end at the right contacts (within
     ``lift_tol_frac`` of full lift), |I| ≤ current limit, |V| ≤ bus·(1+tol),
     one current sign for one-sign drives, 5–95 % time ≤ the limit at the plan's
-    speed, landing velocity ≤ the limit, and the params digest when both known.
+    speed, landing velocity ≤ the limit, the current agreeing with the motion
+    under the model (|J·α − T_c − k_f·I| ≤ ``torque_tol_frac``·Kc +
+    ``external_torque``, the torque the plan may count on, e.g. a known gas
+    force) and, when ``digest`` is given, the plan's params digest equal to it
+    (a plan without one is rejected: ``digest=''`` disables the check).
     """
     if plan.valve_kind not in KINDS:
         raise PlanError(f'unknown valve kind {plan.valve_kind!r}')
@@ -157,8 +167,8 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
     rpm = plan.engine_speed_rpm
     if not (isinstance(rpm, (int, float)) and math.isfinite(rpm) and rpm > 0):
         raise PlanError(f'engine_speed_rpm must be finite and > 0, got {rpm!r}')
-    if digest and plan.params_digest and digest != plan.params_digest:
-        raise PlanError(f'params digest {plan.params_digest} differs from the driver model {digest}')
+    if digest and plan.params_digest != digest:
+        raise PlanError(f'params digest {plan.params_digest or "(none)"} differs from the driver model {digest}')
     n = plan.time.size
     if n < 3:
         raise PlanError(f'plan has {n} samples, need >= 3')
@@ -196,6 +206,11 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
         if np.any(wrong):
             raise PlanError(f'{drive.topology} drive carries one current sign but the plan has '
                             f'{int(wrong.sum())} samples of the other')
+    owed = float(np.max(np.abs(external_torque_of(plan.theta_m, plan.alpha_m, plan.current, actuator))))
+    allowed = torque_tol_frac * actuator.Kc + abs(external_torque)
+    if owed > allowed:
+        raise PlanError(f'current disagrees with the motion: |J·α − T_c − k_f·I| reaches {owed:.3g} N·m, '
+                        f'allowed {allowed:.3g} N·m')
     t595 = float(t_5_95(plan.time, plan.lift, fl, plan.opening))
     lim = limits.t_5_95(rpm)
     if not math.isfinite(t595) or t595 > lim * (1 + 1e-3):
@@ -210,10 +225,15 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
     return plan
 
 
+def external_torque_of(theta_m, alpha_m, current, p: ActuatorParams) -> np.ndarray:
+    """T_d = J·α − T_c − k_f·I: the torque a motion and current leave to outside forces (the model's rhs)."""
+    return p.J_eq * alpha_m - cogging_torque(p, theta_m) - torque_factor(p, theta_m) * current
+
+
 def planned_external_torque(table: np.ndarray, p: ActuatorParams) -> np.ndarray | None:
     """J·α − T_c − k_f·I of a plan's own table rows; None below 1 % of Kc (a plan without one)."""
     th, alpha, cur = (table[:, COLUMN[c]] for c in ('theta_m', 'alpha_m', 'current'))
-    ext = p.J_eq * alpha - cogging_torque(p, th) - torque_factor(p, th) * cur
+    ext = external_torque_of(th, alpha, cur, p)
     return ext if np.max(np.abs(ext)) > 1e-2 * p.Kc else None
 
 
@@ -221,13 +241,15 @@ class PlanStore:
     """Validated plans per (kind, direction), each kept for several speeds."""
 
     def __init__(self, actuator: ActuatorParams, drive: DriveParams, limits: ValveLimits, dt: float,
-                 digest: str = '', open_ref_fraction=0.5, close_ref_fraction=0.5, max_per_key=12):
+                 digest: str = '', open_ref_fraction=0.5, close_ref_fraction=0.5, max_per_key=12,
+                 external_torque: dict | None = None):
         self.actuator, self.drive, self.limits = actuator, drive, limits
         self.dt = float(dt)
         self.digest = digest
         self.open_ref_fraction = open_ref_fraction
         self.close_ref_fraction = close_ref_fraction
         self.max_per_key = int(max_per_key)
+        self.external_torque = dict(external_torque or {})   # (kind, direction) -> N·m a plan may count on
         self._plans: dict[tuple, list[Plan]] = {(k, d): [] for k in KINDS for d in DIRECTIONS}
         self.rejected = 0
         self.last_error = ''
@@ -236,7 +258,8 @@ class PlanStore:
     def add(self, plan: Plan) -> Plan:
         """Validate and keep a plan (replacing one of the same speed); raises PlanError."""
         try:
-            validate_plan(plan, self.actuator, self.drive, self.limits, self.digest)
+            validate_plan(plan, self.actuator, self.drive, self.limits, self.digest,
+                          external_torque=self.external_torque.get(plan.key, 0.0))
         except PlanError as e:
             self.rejected += 1
             self.last_error = str(e)

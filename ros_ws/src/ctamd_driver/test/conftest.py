@@ -12,13 +12,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ctamd_model import ActuatorParams, DriveParams, ValveLimits
+from ctamd_model import ActuatorParams, DriveParams, SuiteParams, ValveLimits
+from ctamd_model.dynamics import inverse_current
 from ctamd_driver.plans import Plan
 from ctamd_testing import plans as plan_fixtures
 
 
-def quintic_plan(kind='intake', direction='open', rpm=6000.0, T=4.5e-3, dt=50e-6, p=None, **kw):
-    """A smooth rest-to-rest plan (not energy-optimal; for validation/scheduling tests)."""
+def quintic_plan(kind='intake', direction='open', rpm=6000.0, T=4.5e-3, dt=50e-6, p=None, current=None, **kw):
+    """A smooth rest-to-rest plan (not energy-optimal; for validation/scheduling tests) with the current
+    the model needs for it (or ``current``) and the default model's digest."""
     p = p or ActuatorParams()
     t = np.arange(0.0, T + dt / 2, dt)
     u = t / T
@@ -30,8 +32,9 @@ def quintic_plan(kind='intake', direction='open', rpm=6000.0, T=4.5e-3, dt=50e-6
     om = (b - a) * ds
     al = (b - a) * dds
     lift = p.r * (th - p.theta_m_seat)
-    cur = -10.0 * np.sin(np.pi * u)
+    cur = inverse_current(p, th, al)[0] if current is None else current      # the model's current for it
     volt = -5.0 * np.sin(np.pi * u)
+    kw.setdefault('params_digest', SuiteParams(actuator=p).digest())
     return Plan.from_arrays(kind, direction, rpm, t, th, om, al, lift, cur, volt, **kw)
 
 

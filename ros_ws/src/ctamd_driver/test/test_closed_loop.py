@@ -80,7 +80,7 @@ def test_a_planned_for_gas_force_halves_the_loss_of_an_unknown_one(plans_6000, p
                        gas_decay=3e-4)
     nominal = [p for p in plans_6000 if not (p.valve_kind == 'exhaust' and p.direction == 'open')]
     names = ['cyl1_intake_a', 'cyl1_exhaust_a']
-    cfg = DriverConfig(timing=TimingParams(**DISTURBED_TIMING))
+    cfg = DriverConfig(timing=TimingParams(**DISTURBED_TIMING), gas_force_peak=150.0)   # what the plan counts on
     runs = {}
     for label, plans in (('planned', nominal + [known]), ('unknown', plans_6000)):
         _, _, events = closed_loop(plans, cycles=2.6, sim_config=gas, names=names, driver_config=cfg)

@@ -79,6 +79,7 @@ def test_plan_request_and_answer_round_trip():
     tr = resp.trajectory
     for k in ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage'):
         setattr(tr, k, getattr(p, k).tolist())
+    tr.params_digest = p.params_digest           # the planner's model digest: required by the driver
     tr.metrics.ohmic_loss = 0.25                 # kind/direction/speed left empty: the request's
     a = convert.plan_answer(resp, r)
     assert a.ok and a.from_cache and a.plan['valve_kind'] == 'exhaust' and a.plan['ohmic_loss'] == 0.25

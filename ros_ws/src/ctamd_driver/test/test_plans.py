@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ctamd_model import DriveParams
+from ctamd_model import DriveParams, SuiteParams
 from ctamd_driver.plans import PlanError, PlanSample, PlanStore, ReplanPolicy, validate_plan
 
 from conftest import quintic_plan
@@ -35,7 +35,47 @@ def test_bad_plans_are_rejected_with_a_reason(actuator, drive, limits, mutate, m
     p = quintic_plan()
     mutate(p)
     with pytest.raises(PlanError, match=match):
-        validate_plan(p, actuator, drive, limits, digest='def')
+        validate_plan(p, actuator, drive, limits, digest=SuiteParams().digest())
+
+
+# issue 12 item 14: a plan's current must produce its motion, and its digest is required
+def test_a_plan_whose_current_does_not_move_it_is_rejected(actuator, drive, limits):
+    p = quintic_plan(current=np.zeros(91))
+    with pytest.raises(PlanError, match='current disagrees with the motion'):
+        validate_plan(p, actuator, drive, limits)
+    with pytest.raises(PlanError, match='current disagrees'):
+        validate_plan(quintic_plan(current=quintic_plan().current * 1.2), actuator, drive, limits)
+    validate_plan(quintic_plan(current=quintic_plan().current * 1.01), actuator, drive, limits)   # within 5 % Kc
+
+
+def test_a_known_external_torque_explains_a_plan_that_counts_on_it(actuator, drive, limits):
+    gas = 1.0     # N·m the plan is planned against (an exhaust opening's gas force)
+    p = quintic_plan('exhaust', current=quintic_plan().current + gas / actuator.Kt)
+    with pytest.raises(PlanError, match='disagrees'):
+        validate_plan(p, actuator, drive, limits)
+    validate_plan(quintic_plan('exhaust', current=p.current), actuator, drive, limits, external_torque=1.0)
+
+
+def test_a_plan_without_a_digest_is_rejected_unless_the_check_is_off(actuator, drive, limits):
+    digest = SuiteParams().digest()
+    with pytest.raises(PlanError, match=r'digest \(none\) differs'):
+        validate_plan(quintic_plan(params_digest=''), actuator, drive, limits, digest=digest)
+    validate_plan(quintic_plan(params_digest=''), actuator, drive, limits, digest='')
+    validate_plan(quintic_plan(), actuator, drive, limits, digest=digest)
+
+
+def test_the_driver_refuses_a_zero_current_plan_without_a_digest():
+    """What the attack sent: zero current, empty digest, through the DriverCore (digest required by default)."""
+    from ctamd_driver.driver_core import DriverConfig, DriverCore
+    real = quintic_plan()
+    for plan in (quintic_plan(current=np.zeros(real.time.size), params_digest=''),
+                 quintic_plan(current=np.zeros(real.time.size)), quintic_plan(params_digest='')):
+        core = DriverCore(['cyl1_intake_a'])
+        with pytest.raises(PlanError):
+            core.add_plan(plan)
+        assert core.counters['rejected_plans'] == 1 and not core.store.plans('intake', 'open')
+    assert DriverCore(['cyl1_intake_a'], config=DriverConfig(require_digest_match=False)).add_plan(
+        quintic_plan(params_digest=''))
 
 
 def test_limit_checks(actuator, drive, limits):
@@ -57,7 +97,7 @@ def test_limit_checks(actuator, drive, limits):
         validate_plan(p, actuator, drive, limits)
     one_sign = DriveParams(topology='single_switch')
     p = quintic_plan()
-    p.current[10] = 2.0
+    assert p.current.min() < -1.0 and p.current.max() > 1.0   # the model's current for it has both signs
     with pytest.raises(PlanError, match='one current sign'):
         validate_plan(p, actuator, one_sign, limits)
     validate_plan(p, actuator, drive, limits)   # the H-bridge carries both signs
