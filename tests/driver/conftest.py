@@ -70,6 +70,7 @@ class Observer:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         from ctamd_interfaces.msg import EngineCommand, EngineState, ValveEvent
+        from ctamd_runtime.run import ENGINE_COMMAND_QOS
         from ctamd_testing.ros import RosHarness
         from std_srvs.srv import SetBool, Trigger
         self.ros = RosHarness('driver_node_test')           # in ROS_DOMAIN_ID (the ros_env fixture)
@@ -77,7 +78,7 @@ class Observer:
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
                          durability=DurabilityPolicy.VOLATILE)
         self.EngineCommand = EngineCommand
-        self.pub = self.ros.publisher(EngineCommand, 'engine/command', 10)
+        self.pub = self.ros.publisher(EngineCommand, 'engine/command', ENGINE_COMMAND_QOS)
         self.events = self.ros.collect(ValveEvent, 'valve_events', 200)
         self.engine = None
         self.ros.subscribe(EngineState, 'engine/state', self._on_engine, qos)

@@ -23,6 +23,7 @@ from ctamd_testing.ros import RosHarness, spin_until  # noqa: E402
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineCommand, EngineState  # noqa: E402
 from ctamd_interfaces.srv import SetFault  # noqa: E402
 from ctamd_sim import EngineSim  # noqa: E402
+from ctamd_runtime.run import ENGINE_COMMAND_QOS  # noqa: E402
 from ctamd_sim.sim_node import LOCKSTEP_QOS  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -86,7 +87,7 @@ class Driver:
         self.engine: dict[int, EngineState] = {}
         self.diags: list[DiagnosticArray] = []
         self.pub = self.ros.publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
-        self.pub_engine = self.ros.publisher(EngineCommand, 'engine/command', LOCKSTEP_QOS)
+        self.pub_engine = self.ros.publisher(EngineCommand, 'engine/command', ENGINE_COMMAND_QOS)
         self.ros.subscribe(ActuatorState, 'actuator/state', self.on_state, LOCKSTEP_QOS)
         self.ros.subscribe(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
         self.ros.subscribe(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)

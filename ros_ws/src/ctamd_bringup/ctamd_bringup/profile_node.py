@@ -15,8 +15,7 @@ import sys
 
 from ctamd_interfaces.msg import EngineCommand
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ctamd_runtime.run import declare_schema, run_node
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node
 
 from .parameters import SPEED_PROFILE
 from .profile import ProfileError, SpeedProfile
@@ -28,10 +27,8 @@ class ProfilePlayer(Node):
         cfg = declare_schema(self, SPEED_PROFILE)
         self.profile = SpeedProfile.load(cfg['profile'])
         self.end = self.profile.duration + cfg['hold_after_s']
-        # Reliable and latched: a driver or sim that starts late still gets the speed.
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub = self.create_publisher(EngineCommand, 'engine/command', qos)
+        # reliable and latched: a driver or sim that starts late still gets the speed
+        self.pub = self.create_publisher(EngineCommand, 'engine/command', ENGINE_COMMAND_QOS)
         self.t0 = None
         self.finished = False
         self.last_logged = None

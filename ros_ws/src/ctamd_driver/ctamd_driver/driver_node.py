@@ -27,7 +27,7 @@ from std_srvs.srv import SetBool, Trigger
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
                                   ValveEvent)
 from ctamd_interfaces.srv import PlanTrajectory
-from ctamd_runtime.run import declare_schema, run_node
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node
 
 from . import convert
 from .config import DriverConfig
@@ -68,7 +68,7 @@ class DriverNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
         self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
-        self.create_subscription(EngineCommand, 'engine/command', self._on_command, 10)
+        self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, 'reset_faults', self._on_reset)
         self.create_service(SetBool, 'enable', self._on_enable)
         self.planner = self.create_client(PlanTrajectory, 'plan_trajectory')

@@ -34,10 +34,15 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from .schema import ConfigError, Param, Schema
 
+# engine/command, for its publisher (speed_profile) and its subscribers (sim, driver) alike: reliable and
+# latched, so a node that starts late still gets the speed (a volatile subscriber would not)
+ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)

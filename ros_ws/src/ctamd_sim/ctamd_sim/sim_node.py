@@ -27,7 +27,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ctamd_model import ParameterError, SuiteParams
-from ctamd_runtime.run import declare_schema, run_node, watch_schema
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node, watch_schema
 from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
@@ -84,7 +84,7 @@ class SimNode(Node):
             subscriber_count=self.pub_state.get_subscription_count, clock=time.monotonic, log=self.get_logger())
         watch_parameters(self)
         self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
-        self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, LOCKSTEP_QOS)
+        self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
         self.create_service(SetFault, 'set_fault', self._on_set_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
