@@ -51,6 +51,7 @@ driver:
       landing_timeout_s: 0.001       # missed landing after plan end + this [s] (≥ 1.0e-06)
       sensor_nan_steps: 20           # NaN samples in a row before a sensor fault [steps] (≥ 1)
       stale_timeout_s: 2.0           # no actuator state for this long (wall clock): fault [s] (≥ 0.001)
+      stale_recovery_steps: 200      # STALE_STATE clears by itself after this many states with every valve latched and healthy (0 = only reset_faults clears it) [steps] (≥ 0)
     wait_for_subscribers: 1          # answer the first actuator state only once actuator/command has this many subscribers (the sim, plus a recorder that must not miss a step) (≥ 0)
     precharge: true                  # ramp the coil to the plan's starting current before it starts
     precharge_voltage_fraction: 0.8  # pre-charge voltage, fraction of the bus (0.05 … 1.0)

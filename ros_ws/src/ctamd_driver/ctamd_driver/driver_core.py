@@ -237,15 +237,19 @@ class DriverCore:
 
     def reset_faults(self) -> tuple[bool, str]:
         ok, msg = self.supervisor.reset()
+        self._rearm()
+        return ok, msg
+
+    def _rearm(self):
+        """After faults clear: idle valves are re-armed from their present contact (closed → next opening,
+        open → next closing)."""
         self.safe_close_done[:] = False
-        # idle valves are re-armed from their present contact: closed → next opening, open → next closing
         if self._last_seated is not None:
             idle = self.phase == IDLE
             self.scheduler.resync(idle & ~self._last_at_stop, closed=True)
             self.scheduler.resync(idle & self._last_at_stop, closed=False)
             for i in np.flatnonzero(idle).tolist():
                 self._unlock(i)
-        return ok, msg
 
     def check_stale(self, now: float) -> bool:
         """Wall-clock watchdog (call periodically): True when STALE_STATE newly tripped.
@@ -374,6 +378,10 @@ class DriverCore:
             self.supervisor.heartbeat(now)
         engine = self._engine_at(m, engine)
         s = self._measure(m)
+        if self.supervisor.global_faults and self.supervisor.check_recovery(
+                (s.seated | s.at_stop) & (self.phase == IDLE), s.sensor_ok, s.plant_fault):
+            self.log.append(self.supervisor.log[-1] + ' -> valve events resume')
+            self._rearm()
         est = self._observe(s)
         self._advance(s, est)
         ref = self._reference(est)

@@ -77,6 +77,8 @@ SCHEMA = Schema('driver', (
     Param('supervisor.sensor_nan_steps', 20, 'NaN samples in a row before a sensor fault', unit='steps', lo=1),
     Param('supervisor.stale_timeout_s', 2.0, 'no actuator state for this long (wall clock): fault', unit='s',
           lo=1e-3),
+    Param('supervisor.stale_recovery_steps', 200, 'STALE_STATE clears by itself after this many states with '
+          'every valve latched and healthy (0 = only reset_faults clears it)', unit='steps', lo=0),
     Param('wait_for_subscribers', 1, 'answer the first actuator state only once actuator/command has this many '
           'subscribers (the sim, plus a recorder that must not miss a step)', lo=0),
     Param('precharge', True, "ramp the coil to the plan's starting current before it starts"),

@@ -30,6 +30,14 @@ PLANT               the plant flags a fault (stuck, open circuit, dropout,
 STALE_STATE         no actuator state for stale_timeout_s (wall clock)       stale_timeout_s + the
                                                                             caller's check period
 ==================  ======================================================  ============================
+
+Recovery: every fault but STALE_STATE stays until ``reset()`` (the reset_faults
+service): they say something is wrong with a valve, its drive or its sensor.
+STALE_STATE says only that the states stopped (the driver or the sim stalled);
+it clears by itself (``check_recovery``, per answered state) once the states
+are back and every valve has been latched at a contact, with finite sensors
+and no plant fault, for ``stale_recovery_steps`` states in a row (0: manual
+reset only).  Per-valve faults present then stay latched.
 """
 from __future__ import annotations
 
@@ -71,6 +79,7 @@ class SupervisorParams:
     landing_timeout_s: float = default('supervisor.landing_timeout_s')   # s after the plan's end
     sensor_nan_steps: int = default('supervisor.sensor_nan_steps')    # 1 ms at 20 kHz: the observer bridges shorter
     stale_timeout_s: float = default('supervisor.stale_timeout_s')    # s wall clock (a loaded host can stall ~1 s)
+    stale_recovery_steps: int = default('supervisor.stale_recovery_steps')   # latched states that clear it; 0 = never
 
     def __post_init__(self):
         check_fields(self, 'supervisor')
@@ -91,6 +100,8 @@ class Supervisor:
         self.trip_counts = {f.name: 0 for f in Fault if f}
         self.last_state_time = None
         self._n_trips = 0
+        self._latched_count = 0
+        self.recoveries = 0
         self.log: list[str] = []      # human-readable trip lines (drained by the node)
 
     # -- state ----------------------------------------------------------------
@@ -168,11 +179,29 @@ class Supervisor:
             return True
         return False
 
+    def check_recovery(self, latched, sensor_ok, plant_fault) -> bool:
+        """Per answered state while STALE_STATE is set: ``latched`` (at a contact, and idle), ``sensor_ok``
+        and ``plant_fault`` per valve; True when STALE_STATE cleared (see the module's Recovery)."""
+        need = self.params.stale_recovery_steps
+        if not (self.global_faults & Fault.STALE_STATE) or need <= 0:
+            return False
+        healthy = (np.all(latched) and np.all(sensor_ok)
+                   and np.all(np.asarray(plant_fault) == self.no_plant_fault))
+        self._latched_count = self._latched_count + 1 if healthy else 0
+        if self._latched_count < need:
+            return False
+        self.global_faults &= ~int(Fault.STALE_STATE)
+        self._latched_count = 0
+        self.recoveries += 1
+        self.log.append(f'STALE_STATE recovered: every valve latched and healthy for {need} states')
+        return True
+
     def reset(self) -> tuple[bool, str]:
         """Clear every fault (conditions still present trip again at the next check)."""
         had = fault_names(int(np.bitwise_or.reduce(self.faults)) | self.global_faults)
         self.faults[:] = 0
         self.global_faults = 0
+        self._latched_count = 0
         self._track_count[:] = 0
         self._nan_count[:] = 0
         return True, ('cleared ' + ', '.join(had)) if had else 'no faults were active'

@@ -201,3 +201,57 @@ def test_stale_state_deenergises_everything(plans_6000):
     core.supervisor.heartbeat(t + 1.0)
     core.reset_faults()
     assert not core.supervisor.faulted().any()
+
+
+def _stall(core, sim, seconds=3.0):
+    """The driver stops for ``seconds`` of (fake) wall clock (SIGSTOP ... SIGCONT): STALE_STATE latches."""
+    t = 100.0
+    core.supervisor.heartbeat(t)
+    t += seconds
+    assert core.check_stale(t)
+    return t
+
+
+def test_a_stall_recovers_by_itself_once_every_valve_is_latched(plans_6000):
+    """Issue 12 item 15: states stop for 3 s with the valves latched; STALE_STATE latches and the valves are
+    de-energised.  When the states come back and every valve has been latched and healthy for
+    stale_recovery_steps states, the fault clears with no reset call, and valve events run again, within
+    the limits."""
+    cfg = DriverConfig(supervisor=SupervisorParams(stale_timeout_s=2.0, stale_recovery_steps=200))
+    core, sim, events = closed_loop(plans_6000, 0.5, names=NAMES, driver_config=cfg, steps=170)
+    m = sim.measurement
+    while (core.phase != IDLE).any():                          # to the end of the transition in progress
+        m = sim.step(core.step(m))
+    events += core.pop_events()
+    k0 = sim.step_index
+    t, k_clear = _stall(core, sim), None
+    steps = int(round(2.0 * 720.0 / (6.0 * sim.engine_speed_rpm) / sim.dt))      # two engine cycles
+    for k in range(steps):
+        v = core.step(m, now=t)
+        t += sim.dt
+        if k_clear is None:
+            if core.supervisor.faulted().any():
+                assert np.all(v == 0.0)                        # de-energised until it recovers
+            else:
+                k_clear = k
+        m = sim.step(v)
+        events += core.pop_events()
+    assert k_clear == 199                                      # the 200th latched state is answered live
+    assert core.supervisor.recoveries == 1 and core.supervisor.trip_counts['STALE_STATE'] == 1
+    after = [e for e in events if e.t_start > (k0 + k_clear) * sim.dt]
+    assert {e.direction for e in after} == {'open', 'close'}, after
+    assert all(e.completed and e.within_limits for e in after), after
+
+
+def test_a_valve_stranded_by_a_stall_keeps_the_fault(plans_6000):
+    """Stalled mid-transition: the de-energised valve swings about the mid-stroke detent and does not latch,
+    so STALE_STATE stays (no automatic recovery of a valve that is not on a contact)."""
+    cfg = DriverConfig(supervisor=SupervisorParams(stale_timeout_s=2.0, stale_recovery_steps=200))
+    core, sim, _ = closed_loop(plans_6000, 0.5, names=NAMES, driver_config=cfg, steps=170)
+    assert core.phase[V0] != IDLE
+    t, m = _stall(core, sim), sim.measurement
+    for _ in range(2000):
+        m = sim.step(core.step(m, now=t))
+        t += sim.dt
+    assert not (m.seated[V0] or m.at_stop[V0])
+    assert core.supervisor.faulted().all() and core.supervisor.recoveries == 0

@@ -79,3 +79,43 @@ def test_params_validation():
         SupervisorParams(overcurrent_a=-1)
     with pytest.raises(ValueError):
         SupervisorParams(sensor_nan_steps=0)
+
+
+# issue 12 item 15: STALE_STATE (a stall, not a danger) clears by itself once the valves are latched again
+def test_stale_state_recovers_after_enough_latched_healthy_states():
+    sup = Supervisor(2, SupervisorParams(stale_timeout_s=0.5, stale_recovery_steps=3))
+    sup.heartbeat(100.0)
+    assert sup.check_stale(103.0)                       # stopped for 3 s
+    latched, ok, none = np.ones(2, bool), np.ones(2, bool), np.zeros(2, int)
+    sup.heartbeat(103.0)                                # the states are back
+    assert not sup.check_recovery(np.array([True, False]), ok, none)    # one valve still off its contact
+    assert not sup.check_recovery(latched, ok, none)
+    assert not sup.check_recovery(latched, np.array([True, False]), none)   # a NaN sensor restarts the count
+    assert [sup.check_recovery(latched, ok, none) for _ in range(3)] == [False, False, True]
+    assert not sup.faulted().any() and sup.may_actuate().all()
+    assert sup.recoveries == 1 and 'STALE_STATE recovered' in sup.log[-1]
+    assert not sup.check_recovery(latched, ok, none)    # nothing left to recover
+
+
+def test_dangerous_faults_still_need_the_manual_reset():
+    sup = Supervisor(2, SupervisorParams(stale_timeout_s=0.5, stale_recovery_steps=2))
+    _step(sup, n=2, current=1e3)                        # OVERCURRENT on both
+    sup.heartbeat(100.0)
+    assert sup.check_stale(101.0)
+    latched, ok = np.ones(2, bool), np.ones(2, bool)
+    for _ in range(10):
+        sup.check_recovery(latched, ok, np.zeros(2, int))
+    assert sup.global_faults == 0                       # the stall is over ...
+    assert (sup.faults == int(Fault.OVERCURRENT)).all() and not sup.may_actuate().any()   # ... the danger is not
+    assert not Supervisor(2, SupervisorParams(stale_recovery_steps=0)).check_recovery(latched, ok, np.zeros(2, int))
+    sup.reset()
+    assert not sup.faulted().any()
+
+
+def test_stale_recovery_is_off_with_zero_steps():
+    sup = Supervisor(1, SupervisorParams(stale_timeout_s=0.5, stale_recovery_steps=0))
+    sup.heartbeat(0.0)
+    assert sup.check_stale(1.0)
+    for _ in range(1000):
+        assert not sup.check_recovery(np.ones(1, bool), np.ones(1, bool), np.zeros(1, int))
+    assert sup.faulted().all()
