@@ -65,6 +65,7 @@ driver:
       retry_min: 0.5                 # first retry after a failed request [s] (≥ 0.001)
       retry_max: 8.0                 # longest retry backoff [s] (≥ 0.001)
       prefetch_rpm: [6000.0]         # speeds to request at start (a covering plan early) [rpm] (≥ 1.0)
+      max_samples: 20000             # a planner answer with more samples per channel is rejected unread (1 s at 20 kHz; a transition takes a few ms) [samples] (≥ 3)
       require_digest_match: true     # reject plans made with another model or without a digest
     max_speed_rpm: 20000.0           # engine-speed commands above are rejected [rpm] (≥ 1.0)
     controller_state_decimation: 20  # publish controller_state every N steps (0 = never) (≥ 0)

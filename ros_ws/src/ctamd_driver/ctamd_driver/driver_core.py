@@ -181,15 +181,22 @@ class DriverCore:
         self._last_seated = self._last_at_stop = None
 
     # -- inputs ----------------------------------------------------------------
-    def add_plan(self, plan: Plan) -> Plan:
+    def add_plan(self, plan: Plan, prepared: bool = False) -> Plan:
+        """Validate (unless ``prepared`` by store.prepare) and keep a plan; raises PlanError."""
         try:
-            plan = self.store.add(plan)
+            plan = self.store.insert(plan) if prepared else self.store.add(plan)
         except PlanError as e:
-            self.counters['rejected_plans'] += 1
-            self.log.append(f'plan rejected ({plan.valve_kind}/{plan.direction} @ {plan.engine_speed_rpm} rpm): {e}')
+            self.reject_plan(plan.valve_kind, plan.direction, plan.engine_speed_rpm, e)
             raise
         self._check_dwell(plan.valve_kind, plan.engine_speed_rpm)
         return plan
+
+    def reject_plan(self, kind, direction, rpm, error: Exception, counted_by_store: bool = True):
+        """Count and log a plan that failed its checks (``counted_by_store``: the store has noted it)."""
+        if not counted_by_store:
+            self.store.note_rejected(error)
+        self.counters['rejected_plans'] += 1
+        self.log.append(f'plan rejected ({kind}/{direction} @ {rpm} rpm): {error}')
 
     def dwell_deg(self, kind: str, rpm: float) -> float:
         """Crank deg the valve rests at full lift between the covering plans at rpm (< 0: closings start late).

@@ -5,7 +5,9 @@ Publishes   actuator/command (ActuatorCommand: the lock-step answer, sent from t
             never waiting on the planner), controller_state (every `controller_state_decimation`
             steps), valve_events (ValveEvent, one per transition), /diagnostics
 Services    reset_faults (std_srvs/Trigger), enable (std_srvs/SetBool)
-Client      plan_trajectory (PlanTrajectory), call_async from a wall-clock timer (PlanClient decides)
+Client      plan_trajectory (PlanTrajectory), call_async from a wall-clock timer (PlanClient decides);
+            an answer is checked (size cap, validation, resampling) on a worker thread, and the checked
+            plan stored from the next plan tick, so a big answer never holds the lock-step callback
 
 Wall-clock (steady) timers run the planner requests, the stale-state watchdog and the diagnostics,
 so they keep running when simulated time stops.  Parameters: ctamd_driver.parameters.SCHEMA.
@@ -13,8 +15,10 @@ so they keep running when simulated time stops.  Parameters: ctamd_driver.parame
 from __future__ import annotations
 
 import dataclasses
+import queue
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,7 +38,7 @@ from .config import DriverConfig
 from .driver_core import DriverCore, EngineInput
 from .lockstep import Action, LockStepClient, LoopTimer
 from .parameters import SCHEMA, suite_of
-from .plan_client import PlanClient
+from .plan_client import CheckedAnswer, PlanClient
 
 # One command is in flight at a time, but a recorder may lag: a reliable
 # writer drops what its history no longer holds, so keep 2000 steps.
@@ -54,7 +58,9 @@ class DriverNode(Node):
         self.decim = g['controller_state_decimation']
         self.lockstep = LockStepClient(g['valve_names'], g['wait_for_subscribers'])
         self.plans = PlanClient(self.get_logger(), g['plan_method'], g['control_rate_hz'],
-                                g['exhaust_gas_force_peak'], g['exhaust_gas_force_decay'])
+                                g['exhaust_gas_force_peak'], g['exhaust_gas_force_decay'], g['plans.max_samples'])
+        self._checker = ThreadPoolExecutor(1, thread_name_prefix='plan_check')
+        self._checked: queue.SimpleQueue = queue.SimpleQueue()     # (request, CheckedAnswer) for the plan tick
         self.core: DriverCore | None = None
         if g['valve_names']:
             self._make_core(g['valve_names'])
@@ -171,6 +177,10 @@ class DriverNode(Node):
 
     # -- planner, watchdog, diagnostics (wall clock) -----------------------------------------
     def _plan_tick(self):
+        while not self._checked.empty():
+            r, checked = self._checked.get()
+            self.plans.accept(r, checked, time.monotonic())
+            self._drain_log()
         for r in self.plans.tick(time.monotonic(), self.planner.service_is_ready()):
             fut = self.planner.call_async(convert.plan_request(r))
             fut.add_done_callback(lambda f, r=r: self._on_plan(f, r))
@@ -181,8 +191,15 @@ class DriverNode(Node):
         except Exception as e:  # noqa: BLE001 - a failed call must never take the node down
             self.plans.failed(r, e, time.monotonic())
             return
-        self.plans.answered(r, convert.plan_answer(resp, r), time.monotonic())
-        self._drain_log()
+        answer = convert.plan_answer(resp, r)
+        self._checker.submit(self._check, r, answer)
+
+    def _check(self, r, answer):          # on the worker thread
+        try:
+            checked = self.plans.check(r, answer)
+        except Exception as e:  # noqa: BLE001 - an unexpected answer is a rejected plan, never a lost request
+            checked = CheckedAnswer(answer, error=f'could not check the plan: {e!r}')
+        self._checked.put((r, checked))
 
     def _stale_tick(self):
         if self.core is not None and self.core.check_stale(time.monotonic()):

@@ -95,6 +95,8 @@ SCHEMA = Schema('driver', (
     Param('plans.retry_max', 8.0, 'longest retry backoff', unit='s', lo=1e-3),
     Param('plans.prefetch_rpm', [6000.0], 'speeds to request at start (a covering plan early)', unit='rpm',
           lo=1.0),
+    Param('plans.max_samples', 20000, 'a planner answer with more samples per channel is rejected unread '
+          '(1 s at 20 kHz; a transition takes a few ms)', unit='samples', lo=3),
     Param('plans.require_digest_match', True, 'reject plans made with another model or without a digest'),
     Param('max_speed_rpm', MAX_SPEED_RPM, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
     Param('controller_state_decimation', 20, 'publish controller_state every N steps (0 = never)', lo=0),

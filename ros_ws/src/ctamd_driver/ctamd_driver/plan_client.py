@@ -11,8 +11,12 @@ prefetch).  This client runs it against a planner that may be away:
   speed <= n, closings taking the fastest plan kept);
 - ``answered(request, answer, now)`` / ``failed(request, error, now)``: an
   accepted plan goes to the core's store; a failed call, an error code, a
-  plan that does not validate or answers another kind/direction counts as an
-  error and backs the request off (the policy retries it);
+  plan over ``max_samples`` (refused before it is built), one that does not
+  validate or answers another kind/direction counts as an error and backs the
+  request off (the policy retries it).  ``answered`` is ``accept(request,
+  check(request, answer), now)``: ``check`` (size cap, validation,
+  resampling) changes no state, so the node runs it off the control thread;
+  ``accept`` (cheap: the store insert) runs on it;
 - when the planner is back, the backed-off and outstanding requests go out
   again from the next tick (reconnect).
 
@@ -23,7 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .plans import Plan, PlanError
+from .parameters import default
+from .plans import CHANNELS, Plan, PlanError
 
 
 @dataclass(frozen=True)
@@ -47,10 +52,19 @@ class PlanAnswer:
     plan: dict | None = None         # Plan.from_arrays keyword arguments (when ok)
 
 
+@dataclass(frozen=True)
+class CheckedAnswer:
+    """An answer after PlanClient.check: the plan ready for the store, or why it is not."""
+    answer: PlanAnswer
+    plan: Plan | None = None
+    error: str = ''
+
+
 class PlanClient:
     def __init__(self, logger, method: str = '', sample_rate_hz: float = 20000.0, gas_force_peak: float = 0.0,
-                 gas_force_decay: float = 0.0):
+                 gas_force_decay: float = 0.0, max_samples: int = default('plans.max_samples')):
         self.log = logger
+        self.max_samples = int(max_samples)
         self.method, self.sample_rate_hz = str(method), float(sample_rate_hz)
         self.gas_force_peak, self.gas_force_decay = float(gas_force_peak), float(gas_force_decay)
         self.core = None
@@ -94,21 +108,39 @@ class PlanClient:
 
     def answered(self, req: PlanRequest, answer: PlanAnswer, now: float) -> Plan | None:
         """The planner's answer to ``req``: the accepted plan, or None (counted, logged, backed off)."""
+        return self.accept(req, self.check(req, answer), now)
+
+    def check(self, req: PlanRequest, answer: PlanAnswer) -> CheckedAnswer:
+        """Size cap, then build, validate and tabulate the answer's plan; changes no state (any thread)."""
+        if not answer.ok or self.core is None:
+            return CheckedAnswer(answer)
+        try:
+            n = max(len(answer.plan[c]) for c in ('time',) + CHANNELS)
+            if n > self.max_samples:
+                raise PlanError(f'{n} samples exceed plans.max_samples = {self.max_samples}')
+            plan = Plan.from_arrays(**answer.plan)
+            if plan.key != (req.valve_kind, req.direction):
+                raise PlanError(f'asked for {req.valve_kind}/{req.direction}, got {plan.valve_kind}/{plan.direction}')
+            return CheckedAnswer(answer, self.core.store.prepare(plan))
+        except (PlanError, ValueError) as e:
+            return CheckedAnswer(answer, error=str(e))
+
+    def accept(self, req: PlanRequest, checked: CheckedAnswer, now: float) -> Plan | None:
+        """A checked answer: into the store (cheap; the control thread), or counted, logged, backed off."""
         what = f'{req.valve_kind}/{req.direction} @ {req.engine_speed_rpm:g} rpm'
+        answer = checked.answer
         if not answer.ok:
             self._error(req, now)
             self.log.error(f'planner answered {what} with code {answer.code}: {answer.message}',
                            throttle_duration_sec=5.0)
             return None
-        try:
-            plan = Plan.from_arrays(**answer.plan)
-            if plan.key != (req.valve_kind, req.direction):
-                raise PlanError(f'asked for {req.valve_kind}/{req.direction}, got {plan.valve_kind}/{plan.direction}')
-            self.core.add_plan(plan)
-        except (PlanError, ValueError) as e:
+        if checked.error:
+            self.core.reject_plan(req.valve_kind, req.direction, req.engine_speed_rpm, checked.error,
+                                  counted_by_store=False)
             self._error(req, now)
-            self.log.error(f'plan {what} rejected: {e}')
+            self.log.error(f'plan {what} rejected: {checked.error}')
             return None
+        plan = self.core.add_plan(checked.plan, prepared=True)
         self.core.policy.answered(req.valve_kind, req.direction, req.engine_speed_rpm, True, now)
         self.stats['plans_accepted'] += 1
         self.log.info(f'plan {req.valve_kind}/{req.direction} @ {plan.engine_speed_rpm:g} rpm accepted: 5-95 '

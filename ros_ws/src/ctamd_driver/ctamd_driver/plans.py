@@ -258,12 +258,21 @@ class PlanStore:
     def add(self, plan: Plan) -> Plan:
         """Validate and keep a plan (replacing one of the same speed); raises PlanError."""
         try:
-            validate_plan(plan, self.actuator, self.drive, self.limits, self.digest,
-                          external_torque=self.external_torque.get(plan.key, 0.0))
+            self.prepare(plan)
         except PlanError as e:
-            self.rejected += 1
-            self.last_error = str(e)
+            self.note_rejected(e)
             raise
+        return self.insert(plan)
+
+    def note_rejected(self, error: Exception):
+        self.rejected += 1
+        self.last_error = str(error)
+
+    def prepare(self, plan: Plan) -> Plan:
+        """Validate a plan and tabulate it at the control step (the costly part); raises PlanError.
+        Reads only the store's fixed settings, so it may run on another thread than insert()."""
+        validate_plan(plan, self.actuator, self.drive, self.limits, self.digest,
+                      external_torque=self.external_torque.get(plan.key, 0.0))
         fl = self.actuator.full_lift
         frac = self.open_ref_fraction if plan.opening else self.close_ref_fraction
         lead = plan.time_to_lift(frac, fl)
@@ -273,6 +282,10 @@ class PlanStore:
             plan.lead_close = lead
         plan.resample(self.dt)
         plan.ext_torque = planned_external_torque(plan.table, self.actuator)
+        return plan
+
+    def insert(self, plan: Plan) -> Plan:
+        """Keep a prepared plan (replacing one of the same speed; cheap)."""
         lst = self._plans[plan.key]
         lst[:] = [p for p in lst if p.engine_speed_rpm != plan.engine_speed_rpm]
         lst.append(plan)

@@ -135,3 +135,38 @@ def test_an_unanswered_request_times_out_and_is_asked_again():
     assert c.tick(4.0, True) == []
     assert c.tick(5.5, True) == []                                # timed out at 5.5: now backing off 1 s
     assert len(c.tick(6.6, True)) == 4
+
+
+# issue 12 item 12: an oversized plan is refused at the interface; checking a plan never touches the core
+def test_a_plan_over_the_size_cap_is_rejected_before_it_is_built():
+    import numpy as np
+    c, log = _client()
+    c.max_samples = 500
+    r = c.tick(0.0, True)[0]
+    a = _answer(r)
+    huge = np.zeros(2_000_000)
+    big = dataclasses.replace(a, plan={**a.plan, 'time': huge, 'theta_m': huge})
+    checked = c.check(r, big)
+    assert checked.plan is None and '2000000 samples' in checked.error and 'plans.max_samples = 500' in checked.error
+    assert c.answered(r, big, 0.5) is None
+    assert c.stats['plan_errors'] == 1 and c.core.counters['rejected_plans'] == 1
+    assert any('max_samples' in text for level, text in log.pop() if level == 'error')
+
+
+def test_checking_a_plan_leaves_the_core_alone_until_it_is_accepted():
+    """check() (validation and resampling: any thread) changes nothing; accept() (the control thread) stores."""
+    c, log = _client()
+    r = c.tick(0.0, True)[0]
+    version = c.core.store.version
+    checked = c.check(r, _answer(r))
+    assert checked.plan is not None and checked.plan.table is not None and not checked.error
+    assert c.core.store.version == version and not c.core.store.plans(r.valve_kind, r.direction)
+    assert c.stats['plans_accepted'] == 0 and (r.valve_kind, r.direction) in c.core.policy.inflight
+    assert c.accept(r, checked, 0.5) is checked.plan
+    assert c.core.store.plans(r.valve_kind, r.direction) == [checked.plan] and c.stats['plans_accepted'] == 1
+
+
+def test_the_size_cap_is_a_driver_parameter():
+    from ctamd_driver.parameters import SCHEMA
+    assert SCHEMA['plans.max_samples'].default == 20000
+    assert PlanClient(Log()).max_samples == 20000

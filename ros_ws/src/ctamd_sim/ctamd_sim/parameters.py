@@ -29,7 +29,7 @@ NODE = (
     Param('wait_for_subscribers', 1, 'lock_step: publish the first state only once actuator/state has this many '
           'subscribers (the driver, plus a recorder that must not miss a step)', lo=0, hi=64),
     Param('max_speed_rpm', MAX_SPEED_RPM, 'engine/command speeds above are rejected (the driver\'s rule)',
-          unit='rpm', lo=1.0),
+          unit='rpm', lo=1.0, hi=1e6),
     Param('parameter_services', True, 'offer the ROS parameter services (ros2 param); false takes 6 services out '
           "of the executor's wait set, for speed (read from the command line / params file before the node "
           'exists)'),
