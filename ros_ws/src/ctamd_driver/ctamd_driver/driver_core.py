@@ -34,12 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ctamd_model import SuiteParams
+from ctamd_model.equations import coil_voltage
 from ctamd_runtime.speed import speed_command_error
 
 from .config import DriverConfig
 from .controller import IterativeLearning, TrackingController
 from .events import EventMetrics, EventRecorder
 from .fastmodel import FastModel, finite_or
+from .log_throttle import LogThrottle
 from .observer import StateObserver
 from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
 from .supervisor import Supervisor, fault_names
@@ -160,6 +162,9 @@ class DriverCore:
                          'nan_states': 0, 'missed_openings': 0, 'late_closings': 0, 'events': 0,
                          'events_within_limits': 0, 'faults': 0, 'no_covering_plan_steps': 0}
         self.log: list[str] = []
+        # lines that repeat every engine cycle: the first of a window of driver time, then a summary
+        self.throttle = LogThrottle(window_s=2.0)
+        self._dwell_warned: dict[tuple, float] = {}      # (kind, rpm) -> the dwell deg warned of
         self.state: dict = {}
         self.last_voltage = np.zeros(n)
         self._engine = None
@@ -213,10 +218,14 @@ class DriverCore:
         return spacing - need_s * 6.0 * rpm
 
     def _check_dwell(self, kind, rpm):
-        if kind not in self.kinds:
+        # Judge a speed once both of its own plans are in (the covering ones at rpm then): what
+        # the store held when the first came (a slower speed's close plan) depends on arrival order.
+        if kind not in self.kinds or not all(
+                any(p.engine_speed_rpm == rpm for p in self.store.plans(kind, d)) for d in ('open', 'close')):
             return
         d = self.dwell_deg(kind, rpm)
-        if math.isfinite(d) and d < 0:
+        if math.isfinite(d) and d < 0 and self._dwell_warned.get((kind, rpm)) != round(d, 1):
+            self._dwell_warned[(kind, rpm)] = round(d, 1)
             self.log.append(f'{kind} plans at {rpm:g} rpm do not fit the valve timing: closings will start up to '
                             f'{-d:.1f} crank deg late (widen the open-close spacing or shorten '
                             f'limits.max_total_crank_deg)')
@@ -273,6 +282,13 @@ class DriverCore:
     def zero_command(self) -> np.ndarray:
         return np.zeros(self.n)
 
+    def _throttled(self, kind: str, t: float, line: str, subject: str):
+        self.log.extend(self.throttle.note(kind, t, line, subject))
+
+    def flush_log(self):
+        """The pending summaries of throttled lines, now (at the end of a run)."""
+        self.log.extend(self.throttle.flush(0.0, force=True))
+
     def pop_events(self) -> list[EventMetrics]:
         ev, self.events = self.events, []
         return ev
@@ -321,6 +337,9 @@ class DriverCore:
         self.plan[i] = None
         self.safe_close[i] = False
         self.events.append(m)
+        if not m.within_limits:
+            self._throttled('outside the limits', t, f'{m.valve_name} {m.direction}: outside the limits (5-95 '
+                            f'{m.t_5_95 * 1e3:.3f} ms, landing {m.landing_velocity:.3f} m/s) {m.note}', m.valve_name)
         self.counters['events'] += 1
         self.counters['events_within_limits'] += int(m.within_limits)
         return m
@@ -389,6 +408,8 @@ class DriverCore:
                 (s.seated | s.at_stop) & (self.phase == IDLE), s.sensor_ok, s.plant_fault):
             self.log.append(self.supervisor.log[-1] + ' -> valve events resume')
             self._rearm()
+        if s.t >= self.throttle.next_due:
+            self.log.extend(self.throttle.flush(s.t))
         est = self._observe(s)
         self._advance(s, est)
         ref = self._reference(est)
@@ -554,7 +575,8 @@ class DriverCore:
                 continue
             self.counters['missed_openings'] += 1
             why = 'no covering plan' if not can_open[i] else 'not latched or late'
-            self.log.append(f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})')
+            self._throttled(f'openings skipped ({why})', s.t,
+                            f'{self.names[i]}: opening at {dec.event_deg[i]:.1f} deg skipped ({why})', self.names[i])
         for i in np.flatnonzero(dec.start_open).tolist():
             self._begin(i, self._lock[i], True, s.t, est.lift_meas[i], est.current[i], engine, dec.event_deg[i],
                         dec.late_deg[i])
@@ -604,7 +626,8 @@ class DriverCore:
             for i in np.flatnonzero(pre).tolist():
                 i0 = self.plan[i].sample(0).current
                 rem = max(int(-self.j[i]), 1) * self.dt
-                vv = fm.R * i0 + fm.L * (i0 - est.current[i]) / rem
+                # the coil equation at rest (ω = 0): R·I₀ + L·ΔI/Δt over the steps left
+                vv = coil_voltage(0.0, 0.0, i0, fm.L * (i0 - est.current[i]) / rem, fm.Pv)
                 v[i] = min(max(vv, -bus), bus)
                 i_ref[i] = i0
             self.controller.reset(pre)
