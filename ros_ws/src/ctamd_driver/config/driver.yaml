@@ -51,6 +51,7 @@ driver:
       landing_timeout_s: 0.001       # missed landing after plan end + this [s] (≥ 1.0e-06)
       sensor_nan_steps: 20           # NaN samples in a row before a sensor fault [steps] (≥ 1)
       stale_timeout_s: 2.0           # no actuator state for this long (wall clock): fault [s] (≥ 0.001)
+      stale_recovery_steps: 200      # STALE_STATE clears by itself after this many states with every valve latched and healthy (0 = only reset_faults clears it) [steps] (≥ 0)
     wait_for_subscribers: 1          # answer the first actuator state only once actuator/command has this many subscribers (the sim, plus a recorder that must not miss a step) (≥ 0)
     precharge: true                  # ramp the coil to the plan's starting current before it starts
     precharge_voltage_fraction: 0.8  # pre-charge voltage, fraction of the bus (0.05 … 1.0)
@@ -64,7 +65,8 @@ driver:
       retry_min: 0.5                 # first retry after a failed request [s] (≥ 0.001)
       retry_max: 8.0                 # longest retry backoff [s] (≥ 0.001)
       prefetch_rpm: [6000.0]         # speeds to request at start (a covering plan early) [rpm] (≥ 1.0)
-      require_digest_match: true     # reject plans made with another model
+      max_samples: 20000             # a planner answer with more samples per channel is rejected unread (1 s at 20 kHz; a transition takes a few ms) [samples] (≥ 3)
+      require_digest_match: true     # reject plans made with another model or without a digest
     max_speed_rpm: 20000.0           # engine-speed commands above are rejected [rpm] (≥ 1.0)
     controller_state_decimation: 20  # publish controller_state every N steps (0 = never) (≥ 0)
     diagnostics_period: 1.0          # /diagnostics period (wall clock) [s] (≥ 0.001)

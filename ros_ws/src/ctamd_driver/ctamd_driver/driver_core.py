@@ -35,6 +35,7 @@ import numpy as np
 
 from ctamd_model import SuiteParams
 from ctamd_model.equations import coil_voltage
+from ctamd_runtime.speed import speed_command_error
 
 from .config import DriverConfig
 from .controller import IterativeLearning, TrackingController
@@ -125,7 +126,8 @@ class DriverCore:
         self.store = PlanStore(self.p, self.drive, self.limits, dt,
                                digest=suite.digest() if config.require_digest_match else '',
                                open_ref_fraction=config.timing.open_ref_fraction,
-                               close_ref_fraction=config.timing.close_ref_fraction)
+                               close_ref_fraction=config.timing.close_ref_fraction,
+                               external_torque={('exhaust', 'open'): config.gas_force_peak * self.p.r})
         kinds_used = tuple(k for k in ('intake', 'exhaust') if k in self.kinds)
         self.policy = ReplanPolicy(self.store, config.replan_deadband_rpm, config.replan_deadband_frac,
                                    config.plan_request_timeout, config.plan_retry_min, config.plan_retry_max,
@@ -184,15 +186,22 @@ class DriverCore:
         self._last_seated = self._last_at_stop = None
 
     # -- inputs ----------------------------------------------------------------
-    def add_plan(self, plan: Plan) -> Plan:
+    def add_plan(self, plan: Plan, prepared: bool = False) -> Plan:
+        """Validate (unless ``prepared`` by store.prepare) and keep a plan; raises PlanError."""
         try:
-            plan = self.store.add(plan)
+            plan = self.store.insert(plan) if prepared else self.store.add(plan)
         except PlanError as e:
-            self.counters['rejected_plans'] += 1
-            self.log.append(f'plan rejected ({plan.valve_kind}/{plan.direction} @ {plan.engine_speed_rpm} rpm): {e}')
+            self.reject_plan(plan.valve_kind, plan.direction, plan.engine_speed_rpm, e)
             raise
         self._check_dwell(plan.valve_kind, plan.engine_speed_rpm)
         return plan
+
+    def reject_plan(self, kind, direction, rpm, error: Exception, counted_by_store: bool = True):
+        """Count and log a plan that failed its checks (``counted_by_store``: the store has noted it)."""
+        if not counted_by_store:
+            self.store.note_rejected(error)
+        self.counters['rejected_plans'] += 1
+        self.log.append(f'plan rejected ({kind}/{direction} @ {rpm} rpm): {error}')
 
     def dwell_deg(self, kind: str, rpm: float) -> float:
         """Crank deg the valve rests at full lift between the covering plans at rpm (< 0: closings start late).
@@ -222,11 +231,10 @@ class DriverCore:
                             f'limits.max_total_crank_deg)')
 
     def set_speed_command(self, rpm) -> bool:
-        ok = (not isinstance(rpm, bool) and isinstance(rpm, (int, float)) and math.isfinite(rpm)
-              and 0 < rpm <= self.cfg.max_speed_rpm)
-        if not ok:
+        why = speed_command_error(rpm, self.cfg.max_speed_rpm)
+        if why:
             self.counters['rejected_speed_commands'] += 1
-            self.log.append(f'engine-speed command {rpm!r} rejected (must be in (0, {self.cfg.max_speed_rpm}] rpm)')
+            self.log.append(f'engine-speed command rejected: {why}')
             return False
         self.speed_command = float(rpm)
         self.policy.set_target(float(rpm))
@@ -245,15 +253,19 @@ class DriverCore:
 
     def reset_faults(self) -> tuple[bool, str]:
         ok, msg = self.supervisor.reset()
+        self._rearm()
+        return ok, msg
+
+    def _rearm(self):
+        """After faults clear: idle valves are re-armed from their present contact (closed → next opening,
+        open → next closing)."""
         self.safe_close_done[:] = False
-        # idle valves are re-armed from their present contact: closed → next opening, open → next closing
         if self._last_seated is not None:
             idle = self.phase == IDLE
             self.scheduler.resync(idle & ~self._last_at_stop, closed=True)
             self.scheduler.resync(idle & self._last_at_stop, closed=False)
             for i in np.flatnonzero(idle).tolist():
                 self._unlock(i)
-        return ok, msg
 
     def check_stale(self, now: float) -> bool:
         """Wall-clock watchdog (call periodically): True when STALE_STATE newly tripped.
@@ -392,6 +404,10 @@ class DriverCore:
             self.supervisor.heartbeat(now)
         engine = self._engine_at(m, engine)
         s = self._measure(m)
+        if self.supervisor.global_faults and self.supervisor.check_recovery(
+                (s.seated | s.at_stop) & (self.phase == IDLE), s.sensor_ok, s.plant_fault):
+            self.log.append(self.supervisor.log[-1] + ' -> valve events resume')
+            self._rearm()
         if s.t >= self.throttle.next_due:
             self.log.extend(self.throttle.flush(s.t))
         est = self._observe(s)

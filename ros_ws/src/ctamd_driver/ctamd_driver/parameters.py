@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from ctamd_model import SuiteParams, load_suite
+from ctamd_runtime.speed import MAX_SPEED_RPM
 from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
 
 from .controller import ControllerGains
@@ -76,6 +77,8 @@ SCHEMA = Schema('driver', (
     Param('supervisor.sensor_nan_steps', 20, 'NaN samples in a row before a sensor fault', unit='steps', lo=1),
     Param('supervisor.stale_timeout_s', 2.0, 'no actuator state for this long (wall clock): fault', unit='s',
           lo=1e-3),
+    Param('supervisor.stale_recovery_steps', 200, 'STALE_STATE clears by itself after this many states with '
+          'every valve latched and healthy (0 = only reset_faults clears it)', unit='steps', lo=0),
     Param('wait_for_subscribers', 1, 'answer the first actuator state only once actuator/command has this many '
           'subscribers (the sim, plus a recorder that must not miss a step)', lo=0),
     Param('precharge', True, "ramp the coil to the plan's starting current before it starts"),
@@ -92,8 +95,10 @@ SCHEMA = Schema('driver', (
     Param('plans.retry_max', 8.0, 'longest retry backoff', unit='s', lo=1e-3),
     Param('plans.prefetch_rpm', [6000.0], 'speeds to request at start (a covering plan early)', unit='rpm',
           lo=1.0),
-    Param('plans.require_digest_match', True, 'reject plans made with another model'),
-    Param('max_speed_rpm', 20000.0, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
+    Param('plans.max_samples', 20000, 'a planner answer with more samples per channel is rejected unread '
+          '(1 s at 20 kHz; a transition takes a few ms)', unit='samples', lo=3),
+    Param('plans.require_digest_match', True, 'reject plans made with another model or without a digest'),
+    Param('max_speed_rpm', MAX_SPEED_RPM, 'engine-speed commands above are rejected', unit='rpm', lo=1.0),
     Param('controller_state_decimation', 20, 'publish controller_state every N steps (0 = never)', lo=0),
     Param('diagnostics_period', 1.0, '/diagnostics period (wall clock)', unit='s', lo=1e-3),
     Param('stale_check_period', 0.05, 'stale-state watchdog period (wall clock)', unit='s', lo=1e-3),
@@ -112,6 +117,7 @@ CONFIG_PARAMS = {
     'replan_deadband_frac': 'plans.deadband_frac', 'plan_request_timeout': 'plans.request_timeout',
     'plan_retry_min': 'plans.retry_min', 'plan_retry_max': 'plans.retry_max', 'prefetch_rpm': 'plans.prefetch_rpm',
     'require_digest_match': 'plans.require_digest_match', 'max_speed_rpm': 'max_speed_rpm',
+    'gas_force_peak': 'exhaust_gas_force_peak',
 }
 SECTIONS = ('timing', 'gains', 'supervisor')
 
