@@ -30,7 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ctamd_model import ActuatorParams, DriveParams, ValveLimits, cogging_torque, torque_factor
+from ctamd_model import ActuatorParams, DriveParams, ValveLimits, landing_velocity, lift, ohmic_loss
+from ctamd_model import external_torque as torque_left_over   # 'external_torque' names a parameter here
 from ctamd_model.metrics import t_5_95
 
 from .timing import DIRECTIONS, KINDS
@@ -185,7 +186,7 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
         raise PlanError('time is not strictly increasing')
     fl = actuator.full_lift
     tol = lift_tol_frac * fl
-    lift_from_angle = actuator.r * (plan.theta_m - actuator.theta_m_seat)
+    lift_from_angle = lift(actuator, plan.theta_m)
     if np.max(np.abs(lift_from_angle - plan.lift)) > tol:
         raise PlanError('lift is inconsistent with theta_m')
     if np.min(plan.lift) < -tol or np.max(plan.lift) > fl + tol:
@@ -206,7 +207,7 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
         if np.any(wrong):
             raise PlanError(f'{drive.topology} drive carries one current sign but the plan has '
                             f'{int(wrong.sum())} samples of the other')
-    owed = float(np.max(np.abs(external_torque_of(plan.theta_m, plan.alpha_m, plan.current, actuator))))
+    owed = float(np.max(np.abs(torque_left_over(actuator, plan.theta_m, plan.alpha_m, plan.current))))
     allowed = torque_tol_frac * actuator.Kc + abs(external_torque)
     if owed > allowed:
         raise PlanError(f'current disagrees with the motion: |J·α − T_c − k_f·I| reaches {owed:.3g} N·m, '
@@ -215,25 +216,20 @@ def validate_plan(plan: Plan, actuator: ActuatorParams, drive: DriveParams, limi
     lim = limits.t_5_95(rpm)
     if not math.isfinite(t595) or t595 > lim * (1 + 1e-3):
         raise PlanError(f'5-95 % time {t595 * 1e3:.4g} ms exceeds {lim * 1e3:.4g} ms at {rpm:g} rpm')
-    v_land = abs(actuator.r * plan.omega_m[-1])
+    v_land = float(landing_velocity(actuator, plan.omega_m[-1]))
     if v_land > limits.landing_velocity_max * (1 + 1e-3):
         raise PlanError(f'landing velocity {v_land:.3g} m/s exceeds {limits.landing_velocity_max:.3g} m/s')
     if not math.isfinite(plan.ohmic_loss):
-        plan.ohmic_loss = float(np.trapezoid(actuator.R * plan.current ** 2, plan.time))
+        plan.ohmic_loss = float(ohmic_loss(actuator, plan.time, plan.current))
     plan.t_5_95 = t595
     plan.landing_velocity = v_land
     return plan
 
 
-def external_torque_of(theta_m, alpha_m, current, p: ActuatorParams) -> np.ndarray:
-    """T_d = J·α − T_c − k_f·I: the torque a motion and current leave to outside forces (the model's rhs)."""
-    return p.J_eq * alpha_m - cogging_torque(p, theta_m) - torque_factor(p, theta_m) * current
-
-
 def planned_external_torque(table: np.ndarray, p: ActuatorParams) -> np.ndarray | None:
     """J·α − T_c − k_f·I of a plan's own table rows; None below 1 % of Kc (a plan without one)."""
     th, alpha, cur = (table[:, COLUMN[c]] for c in ('theta_m', 'alpha_m', 'current'))
-    ext = external_torque_of(th, alpha, cur, p)
+    ext = torque_left_over(p, th, alpha, cur)
     return ext if np.max(np.abs(ext)) > 1e-2 * p.Kc else None
 
 

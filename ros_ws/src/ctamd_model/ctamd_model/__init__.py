@@ -6,7 +6,7 @@ source for numpy and compiled code), inverse dynamics, lift, the 5–95 % time,
 landing velocity, ohmic loss, supply energy per topology, and the limits check.
 """
 from .dynamics import (InverseResult, TorqueMaps, cogging_potential, cogging_stiffness, cogging_torque,
-                       electrical_torque, inverse_current, inverse_dynamics, magnetic_energy, mechanical_energy,
+                       electrical_torque, external_torque, inverse_current, inverse_dynamics, magnetic_energy, mechanical_energy,
                        state_derivative, torque_factor, torque_maps)
 from .energy import (bus_power, coil_energy, drive_levels, duty, ohmic_increment, ohmic_loss,
                      single_switch_duty, supply_energy, supply_increment)

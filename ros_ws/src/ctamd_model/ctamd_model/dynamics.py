@@ -79,6 +79,14 @@ class TorqueMaps:
         return self.p.Kt * self.p.electrical_shape(self.Pv[eq.P_PP] * theta_m)
 
 
+def external_torque(p: ActuatorParams, theta_m, alpha_m, current):
+    """T_d = J_eq·θ̈m − T_c − k_f·I: the torque a motion and a current leave to outside forces
+    (the equation of motion solved for its disturbance term; ≈ 0 for a plan made under the model)."""
+    theta_m = np.asarray(theta_m, dtype=float)
+    return (p.J_eq * np.asarray(alpha_m, dtype=float) - cogging_torque(p, theta_m)
+            - torque_factor(p, theta_m) * np.asarray(current, dtype=float))
+
+
 @functools.lru_cache(maxsize=32)
 def torque_maps(p: ActuatorParams) -> TorqueMaps:
     """The (cached) TorqueMaps of an actuator."""

@@ -155,3 +155,13 @@ def test_metrics_on_a_known_profile():
     x = p.full_lift * t  # linear ramp 0 → full lift in 1 s
     assert cm.t_5_95(t, x, p.full_lift) == pytest.approx(0.9, abs=1e-6)
     assert cm.t_5_95(t, x[::-1], p.full_lift, opening=False) == pytest.approx(0.9, abs=1e-6)
+
+
+def test_external_torque_recovers_the_disturbance_of_the_equation_of_motion():
+    from ctamd_model import external_torque, state_derivative
+    p = ActuatorParams()
+    th = np.linspace(p.theta_m_seat, p.theta_m_stop, 7)
+    cur = np.linspace(-20.0, 30.0, 7)
+    td = np.linspace(0.3, -0.2, 7)
+    _, alpha, _ = state_derivative(p, th, np.zeros(7), cur, np.zeros(7), td)
+    assert np.allclose(external_torque(p, th, alpha, cur), td, rtol=0, atol=1e-12)
