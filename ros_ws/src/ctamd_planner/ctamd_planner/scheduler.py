@@ -94,8 +94,9 @@ class SolveScheduler:
                 raise SolveAborted('planner shutting down')
             f = self.pool.submit(self.svc.solve, job, self.cancel)
             self._inflight[job.key] = f
-            f.add_done_callback(lambda fut, k=job.key: self._done(k, fut))
-            return f, False
+        # outside the lock: a solve that is already done runs the callback here, and _done takes the lock
+        f.add_done_callback(lambda fut, k=job.key: self._done(k, fut))
+        return f, False
 
     def _done(self, key, fut):
         with self._lock:
