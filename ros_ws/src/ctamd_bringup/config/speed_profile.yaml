@@ -6,7 +6,7 @@
 # Read-only keys are read once at start-up; (live) keys can be changed with ros2 param set.
 speed_profile:
   ros__parameters:
-    use_sim_time: true        # follow /clock (true by default: profiles and bags are in simulated time; false runs on wall time)
+    use_sim_time: true        # follow /clock (true by default: this node runs in the suite's simulated time; false runs it on wall time)
     control_rate_hz: 20000.0  # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)
     model_file: ''            # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
     # model.*: 20 optional keys, unset by default (listed in the README table)

@@ -10,13 +10,10 @@ profile in 0.1 s of wall time and the recorder stamped wall time.
 """
 from __future__ import annotations
 
-from ctamd_runtime.schema import SHARED, Param, Schema
+from ctamd_runtime.schema import SHARED_ON_SIM_TIME, Param, Schema
 
 from .suite import RECORDED_TOPICS
 
-SIM_TIME = Param('use_sim_time', True, 'follow /clock (true by default: profiles and bags are in simulated time; '
-                 'false runs on wall time)')
-SHARED_ON_SIM_TIME = Schema('shared_on_sim_time', (SIM_TIME, *(p for p in SHARED if p.name != 'use_sim_time')))
 
 RECORDER = Schema('recorder', (
     SHARED_ON_SIM_TIME,

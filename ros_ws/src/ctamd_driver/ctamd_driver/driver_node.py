@@ -24,7 +24,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
@@ -50,8 +49,6 @@ NO_ENGINE = EngineInput(0.0, 0.0, 0, None)
 class DriverNode(Node):
     def __init__(self, **kw):
         super().__init__('driver', **kw)
-        if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
-            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
         g = declare_schema(self, SCHEMA)
         self.suite = suite_of(g)
         self.cfg = DriverConfig.from_params(g)

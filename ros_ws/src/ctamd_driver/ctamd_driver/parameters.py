@@ -13,7 +13,7 @@ import dataclasses
 
 from ctamd_model import SuiteParams, load_suite
 from ctamd_runtime.speed import MAX_SPEED_RPM
-from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
+from ctamd_runtime.schema import SHARED_ON_SIM_TIME, ConfigError, Param, Schema, model_overrides
 
 from .controller import ControllerGains
 
@@ -32,7 +32,7 @@ def _bandwidths_below_nyquist(cfg: dict):
 
 
 SCHEMA = Schema('driver', (
-    SHARED,
+    SHARED_ON_SIM_TIME,                  # the driver follows /clock unless told otherwise
     Param('plan_method', '', "planner method to request ('' = the planner's default)", choices=PLAN_METHODS),
     Param('valve_names', [''], "valves in ActuatorState order ([''] = take them from the first actuator state)"),
     Param('exhaust_gas_force_peak', 0.0, 'known exhaust gas force told to the planner for exhaust opening',

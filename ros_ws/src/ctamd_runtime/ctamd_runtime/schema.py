@@ -459,6 +459,14 @@ SHARED = Schema('shared', (
 ))
 """The keys every node reads the same way, normally from the engine YAML's ``/**`` section."""
 
+SHARED_ON_SIM_TIME = Schema('shared_on_sim_time', (
+    Param('use_sim_time', True, 'follow /clock (true by default: this node runs in the suite\'s simulated '
+          'time; false runs it on wall time)'),
+    *(p for p in SHARED if p.name != 'use_sim_time'),
+))
+"""SHARED for the nodes that must follow /clock even when started on their own (driver, recorder,
+speed_profile): with rclpy's wall-time default they would run their timers and stamps on wall time."""
+
 
 def model_overrides(cfg: dict) -> dict:
     """The ``model.*`` values that were given, nested (``{'drive': {'bus_voltage': 36.0}}``):

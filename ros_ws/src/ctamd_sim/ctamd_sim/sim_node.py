@@ -134,8 +134,8 @@ def _lean_requested(argv) -> bool:
                 import yaml
                 with open(path) as fh:
                     doc = yaml.safe_load(fh) or {}
-            except (OSError, ValueError):
-                return False
+            except (OSError, ValueError, yaml.YAMLError):
+                return False      # rclpy reports an unreadable params file itself
             if any(((doc.get(sect) or {}).get('ros__parameters') or {}).get('parameter_services') is False
                    for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim')):
                 return True
