@@ -53,7 +53,7 @@ def test_describe_matches_the_schema(entry, tmp_path):
         cli = h.client(DescribeParameters, f'/{entry.node}/describe_parameters')
         assert h.wait_for_service(cli, 120.0), proc.log()[-3000:]
         names = [p.name for p in schema]
-        got = {d.name: d for d in h.call(cli, DescribeParameters.Request(names=names), 60.0).descriptors}
+        got = {d.name: d for d in h.call(cli, DescribeParameters.Request(names=names), 120.0, attempts=6).descriptors}
         assert set(names) <= set(got), sorted(set(names) - set(got))
         for p in schema:
             d = got[p.name]

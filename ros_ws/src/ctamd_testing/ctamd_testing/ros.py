@@ -105,12 +105,19 @@ class RosHarness:
         """call_async; spin (spin_until) for the Future."""
         return client.call_async(request)
 
-    def call(self, client, request, timeout: float = 30.0):
-        """One service call: wait for the service, send, spin for the answer (AssertionError if none)."""
+    def call(self, client, request, timeout: float = 30.0, attempts: int = 1):
+        """A service call: wait for the service, send, spin for the answer (AssertionError if none).
+
+        ``attempts`` > 1 re-sends an idempotent request (e.g. describe_parameters) when no answer
+        came within timeout/attempts: right after discovery the server may answer before its
+        response writer has matched this client's reader, and DDS then drops that answer."""
         assert self.wait_for_service(client, timeout), f'service {client.srv_name} not available'
-        fut = self.send(client, request)
-        assert self.spin_until(fut.done, timeout), f'no answer from {client.srv_name} within {timeout} s'
-        return fut.result()
+        for _ in range(max(1, attempts)):
+            fut = self.send(client, request)
+            if self.spin_until(fut.done, timeout / max(1, attempts)):
+                return fut.result()
+            client.remove_pending_request(fut)
+        raise AssertionError(f'no answer from {client.srv_name} within {timeout} s ({attempts} attempts)')
 
     # -- life cycle ----------------------------------------------------------------------
     def close(self) -> None:
