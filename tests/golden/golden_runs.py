@@ -92,6 +92,7 @@ BAG_PROFILE = '1500:0.09,3000:0.06,6000:0.09'
 BAG_PROFILE_END = 0.24          # s of simulated time
 BAG_TOPICS = ('/actuator/state', '/actuator/command', '/engine/state', '/valve_events', '/controller_state')
 BAG_LAST_STEP = 4700            # 5 ms before BAG_PROFILE_END at 20 kHz: clear of the stop at the end
+BAG_EVENTS_END = 0.09           # s: valve events are compared over the first hold only (see bag_counts)
 
 
 def bag_counts(bag) -> dict:
@@ -103,7 +104,11 @@ def bag_counts(bag) -> dict:
     from the lock-step run alone and are deterministic.  Left out: topics stamped by wall timers (/diagnostics,
     /planned_trajectory), /joint_states (best effort by design: a viewer's topic
     may drop) and /engine/command, whose sim-time timer in the speed profile
-    skips ticks when /clock outruns a loaded host.
+    skips ticks when /clock outruns a loaded host.  /valve_events are counted
+    over the first hold only: the later speed steps reach the sim at a step that
+    depends on DDS latency against the lock-step (168 or 172 events by 0.235 s
+    in two runs of one commit), so what follows them is not reproducible to the
+    event (step-indexed speed commands, issue 11, would make it so).
     """
     from rosbags.highlevel import AnyReader
     end_ns = int(round(BAG_LAST_STEP * 50e3))
@@ -118,7 +123,7 @@ def bag_counts(bag) -> dict:
                 key = ('step', int(m.step))
             else:
                 key = m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
-                if key > end_ns:
+                if key > (int(round(BAG_EVENTS_END * 1e9)) if c.topic == '/valve_events' else end_ns):
                     continue
             seen.setdefault(c.topic, set()).add((key, getattr(m, 'valve_name', None), getattr(m, 'direction', None)))
     return {k: len(v) for k, v in sorted(seen.items())}
