@@ -12,6 +12,7 @@ planner:
     # model.*: 20 optional keys, unset by default (listed in the README table)
     speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]  # engine speeds solved ahead (both directions) and kept in the cache [rpm] (1.0 … 100000.0)
     cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
+    map_file: ''                            # plan map folder (plan_map's --out) whose plans for this model are installed in the cache at start-up ('' = none)
     method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'baseline')
     sample_rate_hz: 20000.0                 # default trajectory sample rate (0 = control_rate_hz) [Hz] (0.0 … 1000000.0)
     hump_velocity: 0.12                     # planned valve speed over the far cogging hump [m/s] (0.01 … 0.29)

@@ -38,6 +38,8 @@ SCHEMA = Schema('planner', (
           'engine speeds solved ahead (both directions) and kept in the cache', **SPEED),
     Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
           '~/.cache/ctamd_planner)'),
+    Param('map_file', '', "plan map folder (plan_map's --out) whose plans for this model are installed in the "
+          "cache at start-up ('' = none)"),
     Param('method', 'nelder_mead', 'default method of a request that names none', choices=METHODS),
     Param('sample_rate_hz', 20000.0, 'default trajectory sample rate (0 = control_rate_hz)', unit='Hz',
           lo=0.0, hi=SAMPLE_RATE_RANGE[1]),

@@ -26,7 +26,7 @@ from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import ParameterError
 from ctamd_runtime.run import declare_schema, run_node
 
-from . import converters, parameters
+from . import converters, map_file, parameters
 from .cache import PlanCache, default_cache_dir, planner_version
 from .frontend import PlannerFrontEnd
 from .phase_plane import DIRECTIONS, VALVE_KINDS
@@ -44,6 +44,8 @@ class PlannerNode(Node):
         cache_dir = parameters.cache_dir(p, default_cache_dir())
         cache = PlanCache(cache_dir)
         svc = PlannerService(suite, cache, cfg, log=log.info)
+        if p['map_file']:   # before the presolve starts: the map's plans are cache hits (MapFileError: exit 2)
+            log.info(map_file.install_file(p['map_file'], svc).summary(p['map_file']))
         self.core = PlannerFrontEnd(svc, SolveScheduler(svc, workers=p['solver_threads']), fe, log,
                                     publish=self._publish, to_request=converters.plan_request)
         self.executor_threads = fe.executor_threads
