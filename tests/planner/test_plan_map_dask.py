@@ -55,3 +55,20 @@ def test_dask_local_cluster_gives_the_same_map_as_local_processes():
             for k in ('current', 'x'):
                 va, vb = getattr(a, k), getattr(b, k)
                 assert (va is None and vb is None) or np.array_equal(va, vb), k
+
+
+def test_plan_map_runs_its_chains_on_the_scheduler_it_is_given(tmp_path, capsys):
+    from ctamd_planner.map_file import PlanMap
+    from ctamd_planner.plan_map import main
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host='127.0.0.1',
+                                  dashboard_address=None) as cluster:
+        rc = main(['--rpm', '3000', '--direction', 'open', '--max-evaluations', '200', '--no-plots',
+                   '--scheduler', cluster.scheduler_address, '--out', str(tmp_path / 'map')])
+        with distributed.Client(cluster) as client:
+            ran = client.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.transition_log))
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert f'on Dask scheduler {cluster.scheduler_address}' in err and 'chain 1/1' in err
+    assert ran > 0                                   # the scheduler saw the task
+    pm = PlanMap.load(tmp_path / 'map')
+    assert [(p.rpm, p.status) for p in pm.points] == [(3000.0, 'ok')]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 
@@ -80,7 +81,11 @@ def solve_chain(spec: ChainSpec) -> ChainResult:
     svc = chain_service(spec)
     res = ChainResult(spec, [], [], [])
     for rpm in spec.speeds:
-        p, e, r = _solve_point(svc, spec, rpm)
+        with warnings.catch_warnings():
+            # a trial current that stalls the valve gives NaN times: the optimiser scores it, the
+            # warning would only bury the progress lines
+            warnings.filterwarnings('ignore', 'invalid value encountered', RuntimeWarning)
+            p, e, r = _solve_point(svc, spec, rpm)
         res.points.append(p)
         res.entries.append(e)
         res.references.append(r)

@@ -38,8 +38,12 @@ def write_plots(pm: PlanMap, folder: str | Path) -> list[Path]:
     title = f'{pm.meta.method}, model {pm.meta.model_digest}'
 
     # ohmic loss vs speed: one panel per bus voltage, one line per kind/direction/gas
-    fig, axes = plt.subplots(1, len(buses), figsize=(5.5 * len(buses), 4.2), squeeze=False, sharey=True)
-    for ax, v in zip(axes[0], buses):
+    cols = min(len(buses), 3)
+    rows = -(-len(buses) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.8 * rows + 0.5), squeeze=False, sharey=True)
+    for ax in axes.flat[len(buses):]:
+        ax.set_visible(False)
+    for ax, v in zip(axes.flat, buses):
         for key, per_bus in series.items():
             pts = per_bus.get(v, [])
             ax.plot([p.rpm for p in pts], [1e3 * p.loss for p in pts], 'o-', ms=3, label=_name(key))
@@ -47,9 +51,10 @@ def write_plots(pm: PlanMap, folder: str | Path) -> list[Path]:
         ax.set_xlabel('engine speed [rpm]')
         ax.set_yscale('log')
         ax.grid(True, which='both', alpha=0.3)
-    axes[0][0].set_ylabel('ohmic loss per transition [mJ]')
-    axes[0][-1].legend(fontsize=8)
-    fig.suptitle(f'loss vs speed ({title}; gaps: no plan)')
+    for row in axes:
+        row[0].set_ylabel('ohmic loss per transition [mJ]')
+    axes.flat[len(buses) - 1].legend(fontsize=8)
+    fig.suptitle(f'ohmic loss vs speed ({title}; gaps: no plan)', fontsize=10)
     fig.tight_layout()
     written.append(_save(fig, folder / 'loss_vs_speed.png'))
 
@@ -65,15 +70,16 @@ def write_plots(pm: PlanMap, folder: str | Path) -> list[Path]:
             for p in series[key].get(v, []):
                 if p.status == 'ok':
                     z[j, np.searchsorted(speeds, p.rpm)] = 1e3 * p.loss
-        im = ax.pcolormesh(_edges(speeds), _edges(np.array(buses, float)), z, shading='flat',
-                           norm=norm, cmap='viridis')
+        # one equal row per bus voltage (they need not be evenly spaced)
+        im = ax.pcolormesh(_edges(speeds), np.arange(len(buses) + 1) - 0.5, z, shading='flat', norm=norm,
+                           cmap='viridis')
         ax.set_facecolor('0.85')
         ax.set_title(_name(key))
         ax.set_xlabel('engine speed [rpm]')
         ax.set_ylabel('bus voltage [V]')
-        ax.set_yticks(buses)
+        ax.set_yticks(range(len(buses)), [f'{v:g}' for v in buses])
         fig.colorbar(im, ax=ax, label='ohmic loss [mJ]')
-    fig.suptitle(f'ohmic loss over speed and bus voltage ({title}; grey: infeasible or failed)')
+    fig.suptitle(f'ohmic loss over speed and bus voltage\n({title}; grey: infeasible or failed)', fontsize=10)
     fig.tight_layout()
     written.append(_save(fig, folder / 'loss_heatmap.png'))
 
@@ -89,7 +95,7 @@ def write_plots(pm: PlanMap, folder: str | Path) -> list[Path]:
         ax.set_ylabel(f'{pm.meta.method} above {pm.meta.yardstick} [%]')
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title(f'gap to the reference ({title})')
+        ax.set_title(f'gap to the reference\n({title})', fontsize=10)
         fig.tight_layout()
         written.append(_save(fig, folder / 'gap_vs_speed.png'))
     return written
