@@ -155,3 +155,29 @@ def test_a_bus_voltage_point_serves_the_request_with_that_override():
     assert svc.lookup(svc.resolve(PlanRequest(3000.0))) is None           # the node's own 24 V: not in the map
     s = svc.lookup(svc.resolve(PlanRequest(3000.0, bus_voltage=36.0)))
     assert s is not None and s.from_cache
+
+
+def test_an_unsolvable_chain_is_recorded_with_its_limit_and_served_as_infeasible():
+    spec = dataclasses.replace(_chain(speeds=(5000.0, 6000.0), bus=3.0), reference_time_limit=3.0)
+    res = solve_chain(spec)
+    assert [(p.status, p.limit) for p in res.points] == [('infeasible', 'bus_voltage')] * 2
+    assert 'already infeasible at 5000 rpm' in res.points[1].message      # known without a solve
+    assert all(e is not None and e.status == 'infeasible' for e in res.entries)
+    assert all(math.isnan(p.loss) for p in res.points)
+    svc = _service()
+    assert install(_map_of(res), svc).installed == 2
+    from ctamd_planner.errors import Infeasible
+    with pytest.raises(Infeasible, match='bus_voltage'):
+        svc.lookup(svc.resolve(PlanRequest(6000.0, bus_voltage=3.0)))
+    assert svc.stats['solves'] == 0
+
+
+def test_the_gap_is_to_the_yardstick_and_plotted(tmp_path):
+    # the yardstick's plumbing with a cheap one: the method against itself has a gap of exactly 0
+    res = solve_chain(dataclasses.replace(_chain(speeds=(3000.0,)), yardstick='nelder_mead'))
+    p = res.points[0]
+    assert p.status == 'ok' and p.reference_loss == p.loss and p.gap == 0.0
+    assert res.references[0] is not None and res.references[0].current is not None
+    from ctamd_planner.map_plots import write_plots
+    names = [f.name for f in write_plots(_map_of(res), tmp_path)]
+    assert names == ['loss_vs_speed.png', 'loss_heatmap.png', 'gap_vs_speed.png']
