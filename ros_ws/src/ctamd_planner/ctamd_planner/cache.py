@@ -179,12 +179,13 @@ class PlanCache:
                         self.errors.append(f'{p}: {err}')
             return e
 
-    def put(self, prob: Problem, method: str, entry: Entry) -> Entry:
+    def put(self, prob: Problem, method: str, entry: Entry, persist: bool = True) -> Entry:
+        """Store an entry; ``persist=False`` keeps it in memory only (e.g. one loaded from a plan map)."""
         fam = self.family(prob, method)
         tag = rpm_tag(prob.rpm)
         with self._lock:
             self._family_entries(fam)[tag] = entry
-        if self.dir is not None:
+        if self.dir is not None and persist:
             d = self.dir / fam
             d.mkdir(parents=True, exist_ok=True)
             info = d / 'family.json'

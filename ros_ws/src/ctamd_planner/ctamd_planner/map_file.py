@@ -324,10 +324,10 @@ def install(pm: PlanMap, svc) -> InstallReport:
         if svc.runs.final(svc.cache.get(job.problem, p.method)) is not None:
             rep.skipped['already in the cache'] += 1
             continue
-        svc.cache.put(job.problem, p.method, e)
+        svc.cache.put(job.problem, p.method, e, persist=False)     # the map stays the source: no copies on disk
         rep.installed += 1
         if ref is not None and pm.meta.yardstick and svc.cache.get(job.problem, pm.meta.yardstick) is None:
-            svc.cache.put(job.problem, pm.meta.yardstick, ref)
+            svc.cache.put(job.problem, pm.meta.yardstick, ref, persist=False)
             rep.references += 1
     return rep
 

@@ -119,11 +119,11 @@ def _service(**model) -> PlannerService:
     return PlannerService(load_suite('', model or None), PlanCache(None), ServiceConfig(max_evaluations=BUDGET))
 
 
-def test_install_serves_the_map_from_the_cache():
+def test_install_serves_the_map_from_the_cache(tmp_path):
     res = solve_chain(_chain())
     assert [p.status for p in res.points] == ['ok', 'ok']
     pm = _map_of(res)
-    svc = _service()
+    svc = PlannerService(load_suite(''), PlanCache(tmp_path / 'cache'), ServiceConfig(max_evaluations=BUDGET))
     rep = install(pm, svc)
     assert rep.installed == 2 and not rep.skipped, rep.summary()
     for p in res.points:
@@ -131,6 +131,7 @@ def test_install_serves_the_map_from_the_cache():
         assert s is not None and s.from_cache and s.method == 'nelder_mead'
         assert s.plan.metrics()['ohmic_loss'] == pytest.approx(p.loss, rel=1e-12)
     assert svc.stats['solves'] == 0
+    assert not list((tmp_path / 'cache').rglob('*.npz'))          # installed in memory: the map is the source
     again = install(pm, svc)
     assert again.installed == 0 and again.skipped == {'already in the cache': 2}
 
