@@ -68,7 +68,7 @@ def test_plan_map_runs_its_chains_on_the_scheduler_it_is_given(tmp_path, capsys)
             ran = client.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.transition_log))
     err = capsys.readouterr().err
     assert rc == 0, err
-    assert f'on Dask scheduler {cluster.scheduler_address}' in err and 'chain 1/1' in err
+    assert f'on Dask scheduler {cluster.scheduler_address}' in err and 'chain 1/1' in err, err
     assert ran > 0                                   # the scheduler saw the task
     pm = PlanMap.load(tmp_path / 'map')
     assert [(p.rpm, p.status) for p in pm.points] == [(3000.0, 'ok')]

@@ -76,8 +76,9 @@ def chain_service(spec: ChainSpec) -> PlannerService:
     return PlannerService(suite, None, cfg)
 
 
-def solve_chain(spec: ChainSpec) -> ChainResult:
-    """Solve one chain, speed after speed (the task an executor runs)."""
+def solve_chain(spec: ChainSpec, sink=None) -> ChainResult:
+    """Solve one chain, speed after speed (the task an executor runs); ``sink(point_summary(...))``
+    after each speed, if given (progress from inside the task; it does not touch the results)."""
     svc = chain_service(spec)
     res = ChainResult(spec, [], [], [])
     for rpm in spec.speeds:
@@ -89,7 +90,15 @@ def solve_chain(spec: ChainSpec) -> ChainResult:
         res.points.append(p)
         res.entries.append(e)
         res.references.append(r)
+        if sink is not None:
+            sink(point_summary(spec, p))
     return res
+
+
+def point_summary(spec: ChainSpec, p: MapPoint) -> dict:
+    """What a progress line says about a finished point (plain values: it may cross processes)."""
+    return {'chain': (spec.bus_voltage, spec.gas_force, spec.kind, spec.direction), 'label': spec.label(),
+            'rpm': p.rpm, 'status': p.status, 'limit': p.limit, 'loss': p.loss}
 
 
 def _solve(svc: PlannerService, req: PlanRequest):
@@ -176,12 +185,13 @@ class MapSpec:
                        created=time.time())
 
 
-def build_map(spec: MapSpec, executor, progress=lambda done, total, result, elapsed: None) -> PlanMap:
-    """Solve every chain on ``executor`` (``submit`` → futures); ``progress`` after each finished chain."""
+def build_map(spec: MapSpec, executor, progress=lambda done, total, result, elapsed: None, sink=None) -> PlanMap:
+    """Solve every chain on ``executor`` (``submit`` → futures); ``progress`` after each finished chain,
+    ``sink`` (picklable) in the task after each point."""
     meta = spec.meta()
     chains = spec.chains()
     t0 = time.monotonic()
-    futures = {executor.submit(solve_chain, c): i for i, c in enumerate(chains)}
+    futures = {executor.submit(solve_chain, c, sink): i for i, c in enumerate(chains)}
     results = [None] * len(chains)
     for n, fut in enumerate(as_completed(futures), 1):
         r = fut.result()

@@ -6,7 +6,7 @@
 
 Solves run in local processes (``--workers``, default: all cores) or on a Dask
 cluster (``--scheduler``).  Writes the map folder (map_file.py) and its plots
-(map_plots.py); one progress line per finished chain on stderr.  Exit 0 when
+(map_plots.py); one progress line per finished point and chain on stderr.  Exit 0 when
 the map is written (unsolvable points are in it with their status), 2 for bad
 arguments (one line), 1 when the executor fails.
 """
@@ -16,7 +16,9 @@ import argparse
 import math
 import os
 import sys
+import threading
 import time
+import uuid
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -143,32 +145,76 @@ def map_spec(args) -> MapSpec:
                    args.solve_time_limit)
 
 
+class QueueSink:
+    """A chain's progress into a multiprocessing (Manager) queue the main process drains."""
+
+    def __init__(self, queue):
+        self.queue = queue
+
+    def __call__(self, item):
+        self.queue.put(item)
+
+
+class DaskEventSink:
+    """A chain's progress as a Dask worker event on ``topic`` (the client subscribes to it)."""
+
+    def __init__(self, topic: str):
+        self.topic = topic
+
+    def __call__(self, item):
+        from distributed import get_worker
+        get_worker().log_event(self.topic, item)
+
+
 @contextmanager
-def executor_for(args):
-    """The executor the chains run on: a Dask cluster's, or a local process pool."""
+def executor_for(args, on_point):
+    """(executor, sink, description): a Dask cluster's executor, or a local process pool;
+    ``on_point(summary)`` gets each point's progress from the workers."""
     if args.scheduler:
         from distributed import Client
         with Client(args.scheduler, timeout='20s') as client:
-            yield client.get_executor(), f'Dask scheduler {args.scheduler}'
+            topic = f'plan_map-{uuid.uuid4().hex}'
+            client.subscribe_topic(topic, lambda event: on_point(event[1]))
+            yield client.get_executor(), DaskEventSink(topic), f'Dask scheduler {args.scheduler}'
     else:
-        # spawn: the workers start clean (no copies of this process's threads or locks)
-        with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context('spawn')) as ex:
-            yield ex, f'{args.workers} local processes'
+        ctx = get_context('spawn')       # the workers start clean (no copies of this process's threads or locks)
+        with ctx.Manager() as mgr, ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as ex:
+            queue = mgr.Queue()
+            drain = threading.Thread(target=lambda: [on_point(x) for x in iter(queue.get, None)], daemon=True)
+            drain.start()
+            try:
+                yield ex, QueueSink(queue), f'{args.workers} local processes'
+            finally:
+                queue.put(None)          # every point was queued before its chain returned
+                drain.join(10.0)
 
 
-def _progress(n_points_total: int, labels: Counter):
-    """The progress line of a finished chain (``labels``: chain key → map series it fills)."""
-    done = {'points': 0}
+class Progress:
+    """The progress lines on stderr: one per finished point (count, elapsed, ETA) and per finished chain."""
 
-    def report(n, total, result, elapsed):
-        c = result.spec
-        done['points'] += labels[(c.bus_voltage, c.gas_force, c.kind, c.direction)] * len(result.points)
+    def __init__(self, n_points: int, labels: Counter):
+        self.n, self.labels = n_points, labels      # labels: chain key → map series it fills
+        self.done = 0
+        self.t0 = time.monotonic()
+        self.lock = threading.Lock()
+
+    def point(self, item: dict):
+        with self.lock:
+            self.done += self.labels[tuple(item['chain'])]
+            elapsed = time.monotonic() - self.t0
+            eta = elapsed / self.done * (self.n - self.done)
+            what = f'{1e3 * item["loss"]:.4g} mJ' if item['status'] == 'ok' else \
+                f'{item["status"]}{" (" + item["limit"] + ")" if item["limit"] else ""}'
+            print(f'{PROG}: point {self.done}/{self.n} {item["label"]} @ {item["rpm"]:g} rpm: {what} | '
+                  f'elapsed {elapsed:.1f} s, ETA {eta:.0f} s', file=sys.stderr, flush=True)
+
+    def chain(self, n, total, result, _elapsed):
         st = Counter(p.status for p in result.points)
-        eta = elapsed / n * (total - n)
-        print(f'{PROG}: chain {n}/{total} {result.spec.label()}: '
-              f'{", ".join(f"{c} {s}" for s, c in sorted(st.items()))} | {done["points"]}/{n_points_total} points, '
-              f'elapsed {elapsed:.1f} s, ETA {eta:.0f} s', file=sys.stderr, flush=True)
-    return report
+        elapsed = time.monotonic() - self.t0
+        with self.lock:
+            print(f'{PROG}: chain {n}/{total} {result.spec.label()}: '
+                  f'{", ".join(f"{c} {s}" for s, c in sorted(st.items()))} | elapsed {elapsed:.1f} s',
+                  file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
@@ -183,11 +229,12 @@ def main(argv=None) -> int:
     n_points = len(spec.labelled()) * len(spec.speeds)
     labels = Counter((v, g, k if g > 0 else 'intake', d) for v, g, k, d in spec.labelled())
     try:
-        with executor_for(args) as (ex, where):
+        progress = Progress(n_points, labels)
+        with executor_for(args, progress.point) as (ex, sink, where):
             print(f'{PROG}: {n_points} points in {len(chains)} chains ({len(spec.speeds)} speeds each), method '
                   f'{spec.method}{", with reference" if spec.reference else ""}, on {where}',
                   file=sys.stderr, flush=True)
-            pm = build_map(spec, ex, _progress(n_points, labels))
+            pm = build_map(spec, ex, progress.chain, sink)
     except KeyboardInterrupt:
         print(f'{PROG}: interrupted', file=sys.stderr)
         return 130

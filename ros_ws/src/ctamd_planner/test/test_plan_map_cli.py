@@ -61,9 +61,12 @@ def test_a_small_map_is_written_with_progress_and_plots(tmp_path, capsys):
                '--workers', '1', '--out', str(out)])
     err = capsys.readouterr().err
     assert rc == 0, err
-    progress = [ln for ln in err.splitlines() if ln.startswith('plan_map: chain ')]
-    # exhaust without gas is the intake problem: one chain fills both series
-    assert len(progress) == 1 and '4/4 points' in progress[0] and 'elapsed' in progress[0] and 'ETA' in progress[0]
+    # exhaust without gas is the intake problem: one chain fills both series, each point counts twice
+    points = [ln for ln in err.splitlines() if ln.startswith('plan_map: point ')]
+    assert [ln.split()[2] for ln in points] == ['2/4', '4/4'], err
+    assert all('elapsed' in ln and 'ETA' in ln and ' mJ ' in ln for ln in points), err
+    chains = [ln for ln in err.splitlines() if ln.startswith('plan_map: chain ')]
+    assert len(chains) == 1 and 'chain 1/1 intake/open 24 V: 2 ok' in chains[0], err
     pm = PlanMap.load(out)
     assert [(p.kind, p.rpm) for p in pm.points] == [('intake', 3000.0), ('intake', 3500.0),
                                                     ('exhaust', 3000.0), ('exhaust', 3500.0)]
