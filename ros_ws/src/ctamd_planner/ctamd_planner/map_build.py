@@ -141,6 +141,11 @@ def _solve_point(svc: PlannerService, spec: ChainSpec, rpm: float):
             kw['gap'] = kw['loss'] / rl - 1.0 if rl > 0 else math.nan
         else:
             kw['message'] = f'{spec.yardstick}: {rerr}'
+    elif spec.yardstick and job is not None:
+        # no plan: keep what confirming the failure solved (a node then falls back to it at once)
+        ref = svc.cache.get(job.problem, spec.yardstick)
+        if ref is not None and ref.status == 'ok':
+            kw['reference_loss'] = ref.loss
     return MapPoint(**kw), entry, ref
 
 
