@@ -13,7 +13,8 @@ SAMPLE_RATE_RANGE = (1.0e3, 1.0e6)   # Hz, of a request and of the default
 class ServiceConfig:
     method: str = 'nelder_mead'          # default method
     sample_rate_hz: float = 20000.0      # default sample rate (the driver's control rate)
-    hump_velocity: float = 0.12          # m/s over the far hump
+    hump_velocity: float = 0.12          # m/s over the far hump (at least)
+    time_margin: float = 0.002           # plan to (1 − margin)·time limits: 2× the driver's measured timing error
     max_evaluations: int = 15000         # Nelder–Mead budget
     min_speed_rpm: float = 100.0
     max_speed_rpm: float = 20000.0
@@ -30,6 +31,8 @@ class ServiceConfig:
             raise ValueError(f'sample_rate_hz must be in [{lo:g}, {hi:g}] Hz, got {self.sample_rate_hz!r}')
         if not (math.isfinite(self.hump_velocity) and self.hump_velocity > 0):
             raise ValueError(f'hump_velocity must be > 0, got {self.hump_velocity!r}')
+        if not (math.isfinite(self.time_margin) and 0 <= self.time_margin < 0.2):
+            raise ValueError(f'time_margin must be in [0, 0.2), got {self.time_margin!r}')
         if int(self.max_evaluations) < 10:
             raise ValueError(f'max_evaluations must be >= 10, got {self.max_evaluations!r}')
         if not (0 < self.min_speed_rpm < self.max_speed_rpm and math.isfinite(self.max_speed_rpm)):

@@ -42,6 +42,8 @@ SCHEMA = Schema('planner', (
     Param('sample_rate_hz', 20000.0, 'default trajectory sample rate (0 = control_rate_hz)', unit='Hz',
           lo=0.0, hi=SAMPLE_RATE_RANGE[1]),
     Param('hump_velocity', 0.12, 'planned valve speed over the far cogging hump', unit='m/s', lo=0.01, hi=0.29),
+    Param('time_margin', 0.002, 'plans meet (1 − margin)·the time limits, so the tracked valve keeps slack '
+          '(the driver\'s measured timing error is below 0.1 %)', lo=0.0, hi=0.19),
     Param('max_evaluations', 15000, 'Nelder–Mead objective evaluation budget per solve', lo=10, hi=1000000),
     Param('presolve', True, 'solve the speed grid in the background at start-up'),
     Param('min_speed_rpm', 100.0, 'lowest engine speed accepted (below: INVALID_REQUEST)', **SPEED),
@@ -71,6 +73,7 @@ def sample_rate(cfg: dict) -> float:
 
 def service_config(cfg: dict) -> ServiceConfig:
     return ServiceConfig(method=cfg['method'], sample_rate_hz=sample_rate(cfg), hump_velocity=cfg['hump_velocity'],
+                         time_margin=cfg['time_margin'],
                          max_evaluations=cfg['max_evaluations'], min_speed_rpm=cfg['min_speed_rpm'],
                          max_speed_rpm=cfg['max_speed_rpm'], confirm_with_reference=cfg['confirm_with_reference'],
                          fallback_to_reference=cfg['fallback_to_reference'],

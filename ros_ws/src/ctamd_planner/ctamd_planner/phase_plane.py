@@ -27,9 +27,10 @@ Conventions
 ``direction`` 'open' runs seat → stop (θ increasing, d = +1), 'close' runs
 stop → seat (d = −1).  The valve starts at rest on its contact (t = 0 when it
 leaves it; the coil is pre-charged to I(θ0) before), crosses the near cogging
-hump, swings through mid-stroke, crosses the far hump at a small planned speed
-``hump_velocity`` (so it latches robustly, docs/design.md §1.9) and falls on the far
-contact with the current already back at zero: past the far hump I = 0.
+hump, swings through mid-stroke, crosses the far hump at least at the planned
+speed ``hump_velocity`` (so it latches robustly, docs/design.md §1.9; an inequality)
+and falls on the far contact, landing at most at the landing limit there.  Past the
+far hump the current may still flow (it brakes the fall); it is zero at the contact.
 
 An external torque (the exhaust gas force at opening, F(t) = F_peak·e^(−t/τ)
 opposing the motion, torque F·r) depends on time, and time on the path: it is
@@ -201,7 +202,9 @@ class PhaseGrid:
             u = np.linspace(0.0, 1.0, n + 1)[1:]
             nodes.append(p0 + (p1 - p0) * u)
         self.i_far = sum(len(x) for x in nodes) - 1
-        nodes.append(np.linspace(th_far, th_end, self.TAIL_INTERVALS + 1)[1:])
+        # past the far hump the current may brake the fall onto the contact: resolved like the ramp-down
+        n_tail = max(self.TAIL_INTERVALS, int(round(prob.n_grid * dens[-1] * abs(th_end - th_far) / total)))
+        nodes.append(np.linspace(th_far, th_end, n_tail + 1)[1:])
         self.theta = np.concatenate(nodes)
         th = self.theta
         self.i_mid = int(np.argmin(np.abs(th - mid)))
@@ -216,7 +219,8 @@ class PhaseGrid:
         # normalised progress along the powered stroke, 0 at the start, 1 at the far hump
         self.s = np.clip((th - th_start) / (th_far - th_start), 0.0, None)
         self.s_mid = float(self.s[self.i_mid])
-        self.powered = np.arange(th.size) <= self.i_far
+        # current may flow everywhere but at the contact the valve lands on (it lands unpowered)
+        self.powered = np.arange(th.size) < th.size - 1
         self.omega_far = prob.hump_velocity / a.r
         self.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
         self.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
@@ -326,6 +330,9 @@ class PhaseGrid:
             'current_limit': float(np.max(np.abs(current))) / self.imax - 1.0,
             'start_current': abs(float(current[0])) / self.start_current_max - 1.0,
             'bus_voltage': max(vmax - self.vhi, self.vlo - vmin) / self.vbus,
+            # the far hump is crossed at least this fast (it latches robustly); braking after it is free
+            'hump_velocity': 1.0 - v_far / self.prob.hump_velocity,
+            'landing_current': abs(float(current[-1])) / self.imax,
         }
         if self.prob.suite.drive.unipolar:
             viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax

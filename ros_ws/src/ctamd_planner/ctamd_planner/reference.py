@@ -42,7 +42,7 @@ class ReferenceResult:
 class _Transcription:
     def __init__(self, g: PhaseGrid, m: int):
         self.g = g
-        pw = np.nonzero(g.powered)[0]
+        pw = np.arange(g.i_far + 1)            # the SLSQP transcription keeps I = 0 past the far hump
         step = max(1, int(round((pw.size - 1) / m)))
         nodes = list(pw[:-1:step])
         for special in (g.i_near, g.i_mid):

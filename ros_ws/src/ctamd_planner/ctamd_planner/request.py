@@ -145,7 +145,7 @@ def resolve(req: PlanRequest, suite: SuiteParams, cfg: ServiceConfig, key: Calla
                          f'planned far-hump crossing speed {cfg.hump_velocity:g} m/s (the valve accelerates '
                          'from the hump onto the contact)')
     pkw = dict(rpm=rpm, direction=direction, valve_kind=kind if gas > 0 else 'intake',
-               hump_velocity=cfg.hump_velocity, gas_force_peak=gas)
+               hump_velocity=cfg.hump_velocity, gas_force_peak=gas, time_margin=cfg.time_margin)
     if 'gas_force_decay' in ov:
         if gas == 0:
             ov.pop('gas_force_decay')          # meaningless without a gas force
@@ -153,7 +153,8 @@ def resolve(req: PlanRequest, suite: SuiteParams, cfg: ServiceConfig, key: Calla
             pkw['gas_force_decay'] = ov['gas_force_decay']
     prob = Problem(dataclasses.replace(suite, drive=drive, limits=limits), **pkw)
     prob.check_drive()                         # Infeasible('current_sign') for a wrong one-sign drive
-    nominal = Problem(suite, rpm=rpm, direction=direction, valve_kind='intake', hump_velocity=cfg.hump_velocity)
+    nominal = Problem(suite, rpm=rpm, direction=direction, valve_kind='intake', hump_velocity=cfg.hump_velocity,
+                      time_margin=cfg.time_margin)
     return Job(rpm, kind, direction, method, rate, prob, nominal, tuple(sorted(ov.items())),
                _tightened(ov, suite, drive), key(prob, method))
 

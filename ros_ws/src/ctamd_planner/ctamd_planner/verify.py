@@ -20,13 +20,12 @@ from .errors import SolverFailed
 from .phase_plane import PhaseGrid, Problem
 from .plan import Plan, plan_from_profile
 
-HUMP_TOL = 1e-3            # relative tolerance on the planned far-hump velocity
 SAMPLED = ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')
 
 
 def profile_ok(prob: Problem, prof) -> bool:
-    return (prof is not None and prof.feasible
-            and abs(prof.hump_velocity / prob.hump_velocity - 1.0) <= HUMP_TOL)
+    # the far-hump crossing (>= hump_velocity) is one of the profile's limits
+    return prof is not None and prof.feasible
 
 
 class Verifier:

@@ -207,21 +207,21 @@ def test_cached_plan_violating_the_requested_speed_is_not_served(solved, cache_d
     e3000 = svc.cache.get(solved[1].job.problem, 'nelder_mead')
     assert e3000.status == 'ok'
     # the 3000 rpm solution filed under 6000 rpm: its 13 ms transition breaks the 6.7 ms window there
-    p6000 = Problem(svc.suite, 6000.0, hump_velocity=svc.cfg.hump_velocity)
+    p6000 = Problem(svc.suite, 6000.0, hump_velocity=svc.cfg.hump_velocity, time_margin=svc.cfg.time_margin)
     svc.cache.put(p6000, 'nelder_mead', dataclasses.replace(e3000, rpm=6000.0))
     job = svc.resolve(PlanRequest(6000.0, 'intake', 'open'))
     assert svc.lookup(job) is None
     assert any('fails re-verification' in m for m in log)
-    # a corrupted current (150 %: crosses the far hump too fast) at its own speed is not served either
-    p2900 = Problem(svc.suite, 2900.0, hump_velocity=svc.cfg.hump_velocity)
-    svc.cache.put(p2900, 'nelder_mead', dataclasses.replace(e3000, rpm=2900.0, current=1.5 * e3000.current))
+    # a corrupted current (200 %: more start current than the contact holds) at its own speed is not served either
+    p2900 = Problem(svc.suite, 2900.0, hump_velocity=svc.cfg.hump_velocity, time_margin=svc.cfg.time_margin)
+    svc.cache.put(p2900, 'nelder_mead', dataclasses.replace(e3000, rpm=2900.0, current=2.0 * e3000.current))
     assert svc.lookup(svc.resolve(PlanRequest(2900.0, 'intake', 'open'))) is None
 
 
 def test_small_budget_entry_is_not_final_for_a_bigger_budget(solved, cache_dir):
     svc, _ = make(cache_dir)
     e = svc.cache.get(solved[1].job.problem, 'nelder_mead')
-    p = Problem(svc.suite, 2700.0, hump_velocity=svc.cfg.hump_velocity)
+    p = Problem(svc.suite, 2700.0, hump_velocity=svc.cfg.hump_velocity, time_margin=svc.cfg.time_margin)
     svc.cache.put(p, 'nelder_mead', dataclasses.replace(e, rpm=2700.0, evaluations=300, budget=300))
     job = svc.resolve(PlanRequest(2700.0, 'intake', 'open'))
     assert svc.lookup(job) is None                   # hit its 300 budget < 1200: solve again (warm)

@@ -53,7 +53,7 @@ class Runs:
 
     def _nominal_of(self, prob: Problem) -> Problem:
         return Problem(self.suite, rpm=prob.rpm, direction=prob.direction, valve_kind='intake',
-                       hump_velocity=prob.hump_velocity)
+                       hump_velocity=prob.hump_velocity, time_margin=prob.time_margin)
 
     def nelder_mead(self, prob: Problem, guard: Guard) -> tuple[Entry, bool]:
         """(final NM entry for prob, fresh): from the cache or a new warm-started solve."""
