@@ -51,6 +51,7 @@ class ChainSpec:
     yardstick: str             # '' = no reference solves
     max_evaluations: int
     hump_velocity: float
+    time_margin: float
     reference_time_limit: float
     solve_time_limit: float
 
@@ -70,6 +71,7 @@ class ChainResult:
 def chain_service(spec: ChainSpec) -> PlannerService:
     suite = load_suite(spec.model_file, {'drive': {'bus_voltage': spec.bus_voltage}})
     cfg = ServiceConfig(method=spec.method, max_evaluations=spec.max_evaluations, hump_velocity=spec.hump_velocity,
+                        time_margin=spec.time_margin,
                         min_speed_rpm=min(1.0, min(spec.speeds)), max_speed_rpm=max(1e5, max(spec.speeds)),
                         fallback_to_reference=False, reference_time_limit=spec.reference_time_limit,
                         solve_time_limit=spec.solve_time_limit)
@@ -162,10 +164,11 @@ class MapSpec:
     method: str = 'nelder_mead'
     reference: bool = False
     model_file: str = ''
-    max_evaluations: int = 15000
-    hump_velocity: float = 0.12
-    reference_time_limit: float = 60.0
-    solve_time_limit: float = 600.0
+    max_evaluations: int = ServiceConfig.max_evaluations
+    hump_velocity: float = ServiceConfig.hump_velocity
+    time_margin: float = ServiceConfig.time_margin
+    reference_time_limit: float = ServiceConfig.reference_time_limit
+    solve_time_limit: float = ServiceConfig.solve_time_limit
 
     def labelled(self) -> list:
         """(bus, gas, kind, direction) of every map series; a gas force only for exhaust opening."""
@@ -180,14 +183,15 @@ class MapSpec:
             if key not in out:
                 out[key] = ChainSpec(self.model_file, v, g, key[2], d, tuple(sorted(self.speeds)), self.method,
                                      YARDSTICK if self.reference else '', self.max_evaluations,
-                                     self.hump_velocity, self.reference_time_limit, self.solve_time_limit)
+                                     self.hump_velocity, self.time_margin, self.reference_time_limit,
+                                     self.solve_time_limit)
         return list(out.values())
 
     def meta(self) -> MapMeta:
         return MapMeta(planner_version(), self.model_file, load_suite(self.model_file).digest(), self.method,
                        YARDSTICK if self.reference else '', tuple(sorted(self.speeds)), self.bus_voltages,
                        self.gas_forces, self.kinds, self.directions, self.max_evaluations, self.hump_velocity,
-                       created=time.time())
+                       self.time_margin, created=time.time())
 
 
 def build_map(spec: MapSpec, executor, progress=lambda done, total, result, elapsed: None, sink=None) -> PlanMap:

@@ -81,6 +81,7 @@ class MapMeta:
     directions: tuple
     max_evaluations: int       # Nelder–Mead budget per solve
     hump_velocity: float       # m/s
+    time_margin: float         # plans meet (1 − margin)·the time limits
     created: float = 0.0       # s since the epoch (not part of the digest)
     schema: int = SCHEMA
 
@@ -100,6 +101,9 @@ class MapMeta:
             raise MapFileError(f'max_evaluations must be >= 1, got {self.max_evaluations!r}')
         put('max_evaluations', int(self.max_evaluations))
         put('hump_velocity', _floats('hump_velocity', [self.hump_velocity])[0])
+        if not (isinstance(self.time_margin, (int, float)) and 0 <= self.time_margin < 0.2):
+            raise MapFileError(f'time_margin must be in [0, 0.2), got {self.time_margin!r}')
+        put('time_margin', float(self.time_margin))
         put('created', float(self.created))
 
     def to_dict(self) -> dict:
@@ -314,7 +318,7 @@ def install(pm: PlanMap, svc) -> InstallReport:
         fam = svc.cache.family(job.problem, p.method)
         if fam != p.family:
             reason = ('planner version differs' if pm.meta.planner_version != svc.cache.version
-                      else 'problem settings differ (e.g. hump_velocity)')
+                      else 'problem settings differ (e.g. hump_velocity, time_margin)')
             rep.skipped[reason] += 1
             continue
         if job.key in seen:

@@ -30,6 +30,7 @@ from .map_build import MAP_METHODS, MapSpec, build_map
 from .map_plots import write_plots
 from .phase_plane import DIRECTIONS, VALVE_KINDS
 from .request import GAS_FORCE_MAX, OVERRIDE_RANGES
+from .service import ServiceConfig
 
 PROG = 'plan_map'
 MAX_SPEEDS = 2000
@@ -98,10 +99,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--scheduler', default='', help='Dask scheduler address (tcp://host:8786); default: '
                    'local processes')
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1, help='local worker processes')
-    p.add_argument('--max-evaluations', type=int, default=15000, help='Nelder-Mead budget per solve')
-    p.add_argument('--hump-velocity', type=float, default=0.12, help='planned far-hump speed, m/s')
-    p.add_argument('--reference-time-limit', type=float, default=60.0, help='s per reference solve')
-    p.add_argument('--solve-time-limit', type=float, default=600.0, help='s per solve')
+    d = ServiceConfig()             # the planner node's defaults
+    p.add_argument('--max-evaluations', type=int, default=d.max_evaluations, help='Nelder-Mead budget per solve')
+    p.add_argument('--hump-velocity', type=float, default=d.hump_velocity, help='planned far-hump speed, m/s')
+    p.add_argument('--time-margin', type=float, default=d.time_margin,
+                   help='plans meet (1 - margin) x the time limits')
+    p.add_argument('--reference-time-limit', type=float, default=d.reference_time_limit, help='s per reference solve')
+    p.add_argument('--solve-time-limit', type=float, default=d.solve_time_limit, help='s per solve')
     p.add_argument('--no-plots', action='store_true', help='write the map only')
     return p
 
@@ -136,13 +140,15 @@ def map_spec(args) -> MapSpec:
         raise UsageError(f'--max-evaluations must be >= 10, got {args.max_evaluations}')
     if not (math.isfinite(args.hump_velocity) and 0 < args.hump_velocity < model.limits.landing_velocity_max):
         raise UsageError(f'--hump-velocity must be in (0, {model.limits.landing_velocity_max:g}) m/s')
+    if not (math.isfinite(args.time_margin) and 0 <= args.time_margin < 0.2):
+        raise UsageError(f'--time-margin must be in [0, 0.2), got {args.time_margin:g}')
     for name in ('reference_time_limit', 'solve_time_limit'):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f'--{name.replace("_", "-")} must be > 0, got {v:g}')
     return MapSpec(tuple(speeds), tuple(buses), tuple(gases), kinds, directions, args.method, args.reference,
-                   args.model_file, args.max_evaluations, args.hump_velocity, args.reference_time_limit,
-                   args.solve_time_limit)
+                   args.model_file, args.max_evaluations, args.hump_velocity, args.time_margin,
+                   args.reference_time_limit, args.solve_time_limit)
 
 
 class QueueSink:

@@ -22,7 +22,7 @@ def _meta(**kw):
     base = dict(planner_version=planner_version(), model_file='', model_digest=load_suite('').digest(),
                 method='nelder_mead', yardstick='reference', speeds=(3000.0, 4000.0), bus_voltages=(24.0,),
                 gas_forces=(0.0,), kinds=('intake',), directions=('open',), max_evaluations=BUDGET,
-                hump_velocity=0.12, created=1.0)
+                hump_velocity=0.12, time_margin=ServiceConfig.time_margin, created=1.0)
     base.update(kw)
     return MapMeta(**base)
 
@@ -84,7 +84,7 @@ def test_torn_or_foreign_files_are_refused(tmp_path):
 
 @pytest.mark.parametrize('bad', [dict(schema=2), dict(speeds=()), dict(speeds=(3000.0, -1.0)),
                                  dict(gas_forces=(math.nan,)), dict(kinds=('diesel',)), dict(method=''),
-                                 dict(max_evaluations=0)])
+                                 dict(max_evaluations=0), dict(time_margin=0.5)])
 def test_meta_is_validated(bad):
     with pytest.raises(MapFileError):
         _meta(**bad)
@@ -107,7 +107,8 @@ def test_chains_solve_each_problem_once():
 
 
 def _chain(speeds=(3000.0, 3500.0), bus=24.0) -> ChainSpec:
-    return ChainSpec('', bus, 0.0, 'intake', 'open', speeds, 'nelder_mead', '', BUDGET, 0.12, 5.0, 600.0)
+    return ChainSpec('', bus, 0.0, 'intake', 'open', speeds, 'nelder_mead', '', BUDGET, 0.12,
+                     ServiceConfig.time_margin, 5.0, 600.0)
 
 
 def _map_of(res) -> PlanMap:
@@ -142,7 +143,9 @@ def test_install_skips_what_does_not_match_with_the_reason():
     rep = install(pm, other)
     assert rep.installed == 0 and 'model digest mismatch' in rep.summary()
     hump = PlannerService(load_suite(''), PlanCache(None), ServiceConfig(max_evaluations=BUDGET, hump_velocity=0.13))
-    assert install(pm, hump).skipped == {'problem settings differ (e.g. hump_velocity)': 1}
+    assert install(pm, hump).skipped == {'problem settings differ (e.g. hump_velocity, time_margin)': 1}
+    margin = PlannerService(load_suite(''), PlanCache(None), ServiceConfig(max_evaluations=BUDGET, time_margin=0.01))
+    assert install(pm, margin).skipped == {'problem settings differ (e.g. hump_velocity, time_margin)': 1}
     slow = PlannerService(load_suite(''), PlanCache(None), ServiceConfig(max_evaluations=BUDGET,
                                                                            max_speed_rpm=2000.0))
     assert 'not a request this node accepts' in install(pm, slow).summary()

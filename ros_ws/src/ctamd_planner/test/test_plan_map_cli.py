@@ -30,6 +30,7 @@ BAD = [
     (['--workers', 'two'], 'invalid int'),
     (['--max-evaluations', '5'], '--max-evaluations'),
     (['--hump-velocity', '0.5'], '--hump-velocity'),
+    (['--time-margin', '0.3'], '--time-margin'),
     (['--model-file', '/nonexistent/actuator.yaml'], '--model-file'),
     (['--no-such-option'], 'unrecognized'),
 ]
