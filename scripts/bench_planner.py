@@ -16,7 +16,7 @@ solves go through ctamd_planner.service exactly as the node makes them
 (fastest speed first, each slower one warm-started from its neighbour) into a
 fresh cache folder.
 
-Latency: the installed planner_node runs as a subprocess (its own free ROS
+Latency: the installed planner runs as a subprocess (its own free ROS
 domain, discovery on localhost) on that cache folder, a client in this process
 times plan_trajectory round trips: cached requests (the grid, both
 directions) and uncached ones (speeds between the grid points: each a new
@@ -133,7 +133,7 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
     from ctamd_testing.process import NodeProcess, executable_path, ros_env
     from ctamd_testing.ros import RosHarness
     try:
-        exe = executable_path('ctamd_planner', 'planner_node')
+        exe = executable_path('ctamd_planner', 'planner')
     except FileNotFoundError as e:
         raise SystemExit(f'{e}: bash scripts/setup.sh')
     domain = free_domain()
@@ -141,16 +141,16 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
             '-p', 'speed_grid_rpm:=[' + ','.join(f'{g:.1f}' for g in grid) + ']']
     if model_file:
         args += ['-p', f'model_file:={model_file}']
-    logf = Path(cache_dir) / 'planner_node.log'
+    logf = Path(cache_dir) / 'planner.log'
     proc = NodeProcess([str(exe)], ros_env(domain), logf, ros_args=args)
     proc.start()
     ros = RosHarness('bench_planner_client', domain)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
-    cli = ros.client(PlanTrajectory, 'plan_trajectory', qos)
+    cli = ros.client(PlanTrajectory, '/planner/plan_trajectory', qos)
     out = {'cached': [], 'uncached': [], 'errors': []}
     try:
         if not ros.wait_for_service(cli, 30.0):
-            raise SystemExit(f'planner_node did not come up; log {logf}')
+            raise SystemExit(f'planner did not come up; log {logf}')
 
         def call(rpm, d, timeout=900.0):
             r = PlanTrajectory.Request()

@@ -7,7 +7,7 @@ in-process real-time factor (16 valves, 20 kHz, RK4 sub-steps).
     python scripts/bench_sim.py --only inproc    # no ROS needed
     python scripts/bench_sim.py --repeats 5 --seconds 5 --json out.json
 
-Lock-step over ROS: the sim runs as a subprocess (installed sim_node, else
+Lock-step over ROS: the sim runs as a subprocess (installed sim, else
 ``python -m ctamd_sim.sim_node``) in a free ROS domain on localhost; a minimal
 driver node in this process answers each ActuatorState k with the command of
 step k at once (preallocated message, a fixed voltage).  Steps/s = steps
@@ -99,8 +99,8 @@ def bench_ros(n_valves, seconds, repeats, substeps, backend='auto', lean=False):
         tmp = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_sim_{os.getpid()}_{n_valves}_{rep}'
         tmp.mkdir(parents=True, exist_ok=True)
         pf = tmp / 'params.yaml'
-        pf.write_text(yaml.safe_dump({'sim_node': {'ros__parameters': params}}))
-        proc = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), ros_env(domain),
+        pf.write_text(yaml.safe_dump({'sim': {'ros__parameters': params}}))
+        proc = NodeProcess(node_command('ctamd_sim', 'sim'), ros_env(domain),
                            tmp / 'sim.log', ['--params-file', str(pf)]).start()
         # a lean stand-in driver: no parameter / type-description services in its wait set
         ros = RosHarness('bench_driver', domain, start_parameter_services=False,

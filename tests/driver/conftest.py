@@ -31,7 +31,7 @@ def ros_env():
 
 def executable(package: str, exe: str, module: str | None = None) -> str | None:
     """install/<pkg>/lib/<pkg>/<exe> as `ros2 run` would find it, else None (also when
-    the entry point's module, default <pkg>.<exe>, does not import yet)."""
+    its console script's module does not import yet)."""
     p = process.find_executable(package, exe, module)
     return None if p is None else str(p)
 
@@ -83,8 +83,8 @@ class Observer:
         self.engine = None
         self.ros.subscribe(EngineState, 'engine/state', self._on_engine, qos)
         self._diag = self.ros.diagnostics()
-        self.reset = self.ros.client(Trigger, 'reset_faults')
-        self.enable = self.ros.client(SetBool, 'enable')
+        self.reset = self.ros.client(Trigger, '/driver/reset_faults')
+        self.enable = self.ros.client(SetBool, '/driver/enable')
         self.Trigger, self.SetBool = Trigger, SetBool
 
     def _on_engine(self, m):

@@ -10,8 +10,8 @@ sim never rejected a command and its watchdog never tripped, the
 driver answered every state and saw no gaps), services answer, a bad speed
 command is rejected and counted, Ctrl-C ends the driver cleanly.
 
-The sim and planner are the packages' own nodes (ctamd_sim sim_node in
-lock_step mode, ctamd_planner planner_node with a 1500/3000/6000 rpm grid and
+The sim and planner are the packages' own nodes (ctamd_sim sim in
+lock_step mode, ctamd_planner planner with a 1500/3000/6000 rpm grid and
 an on-disk cache kept between runs, so a warm run needs no solve).
 """
 from __future__ import annotations
@@ -28,26 +28,26 @@ PLANNER_CACHE = planner_cache('driver_node')  # the planner node's own cache (ke
 
 
 def _sim_argv(tmp):
-    exe = executable('ctamd_sim', 'sim_node')
+    exe = executable('ctamd_sim', 'sim')
     if not exe:
-        pytest.skip('ctamd_sim sim_node is not installed')
+        pytest.skip('ctamd_sim sim is not installed')
     # watchdog 10 s: on this shared 2-core machine a process can be starved for over a second; a stall is
     # not a missed step, a tripped watchdog (the sim stepping on without the driver) would be
-    return [exe, '--ros-args', '-r', '__node:=sim',
-            *ros_args({**SIM_CFG, 'mode': 'lock_step', 'watchdog_timeout': 60.0})], 'sim_node'
+    return [exe, '--ros-args',
+            *ros_args({**SIM_CFG, 'mode': 'lock_step', 'watchdog_timeout': 60.0})], 'sim'
 
 
 def _planner_argv():
-    exe = executable('ctamd_planner', 'planner_node')
+    exe = executable('ctamd_planner', 'planner')
     if not exe:
-        pytest.skip('ctamd_planner planner_node is not installed')
-    return [exe, '--ros-args', '-r', '__node:=planner',
-            *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
+        pytest.skip('ctamd_planner planner is not installed')
+    return [exe, '--ros-args',
+            *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner'
 
 
 @pytest.mark.timeout(1200)
 def test_speed_profile_between_processes(procs, tmp_path, capsys):
-    drv = executable('ctamd_driver', 'driver_node')
+    drv = executable('ctamd_driver', 'driver')
     if not drv:
         pytest.skip('ctamd_driver is not installed (run scripts/setup.sh and source scripts/env.sh)')
     sim_argv, sim_kind = _sim_argv(tmp_path)
@@ -55,7 +55,7 @@ def test_speed_profile_between_processes(procs, tmp_path, capsys):
     obs = Observer()
     try:
         planner = procs('planner', pl_argv)
-        driver = procs('driver', [drv, '--ros-args', '-r', '__node:=driver',
+        driver = procs('driver', [drv, '--ros-args',
                                   *ros_args({'valve_names': VALVES, 'plans.prefetch_rpm': [6000.0],
                                              'plans.request_timeout': 120.0, 'diagnostics_period': 0.5,
                                              'supervisor.stale_timeout_s': 60.0})])

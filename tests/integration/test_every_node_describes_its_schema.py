@@ -27,11 +27,11 @@ TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_IN
          'str[]': ParameterType.PARAMETER_STRING_ARRAY}
 # how each node is started so that it stays up without the rest of the suite
 START = {
-    'sim_node': ('ctamd_sim', 'sim_node', ['mode:=free_run', 'valves.names:=[cyl1_intake_a]']),
+    'sim': ('ctamd_sim', 'sim', ['mode:=free_run', 'valves.names:=[cyl1_intake_a]']),
     'recorder': ('ctamd_bringup', 'recorder', ['use_sim_time:=true']),
     'speed_profile': ('ctamd_bringup', 'speed_profile', ['use_sim_time:=true']),
-    'planner': ('ctamd_planner', 'planner_node', ['presolve:=false']),
-    'driver': ('ctamd_driver', 'driver_node', []),
+    'planner': ('ctamd_planner', 'planner', ['presolve:=false']),
+    'driver': ('ctamd_driver', 'driver', []),
 }
 
 
@@ -47,7 +47,7 @@ def test_describe_matches_the_schema(entry, tmp_path):
     schema = entry.load()
     domain = int(os.environ['ROS_DOMAIN_ID'])
     proc = NodeProcess(node_command(package, executable), ros_env(domain), tmp_path / f'{executable}.log',
-                       ['-r', f'__node:={entry.node}', *[a for kv in args for a in ('-p', kv)]]).start()
+                       [*[a for kv in args for a in ('-p', kv)]]).start()
     h = RosHarness('describe_client', domain)
     try:
         cli = h.client(DescribeParameters, f'/{entry.node}/describe_parameters')

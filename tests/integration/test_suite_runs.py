@@ -101,8 +101,8 @@ def test_the_bag_opens_in_a_fresh_process_with_only_its_own_definitions(sweep):
     # A bag may hold one message more than its publisher counted: Ctrl-C can
     # land between a publish and its count (never the other way round).
     logs = bag.parent / 'logs'
-    sim = final_counters((logs / 'sim.log').read_text(), 'sim_node')
-    drv = final_counters((logs / 'driver.log').read_text(), 'driver_node')
+    sim = final_counters((logs / 'sim.log').read_text(), 'sim')
+    drv = final_counters((logs / 'driver.log').read_text(), 'driver')
     for topic, sent in (('/actuator/state', sim['states_published']), ('/engine/state', sim['states_published']),
                         ('/actuator/command', drv['commands_published']), ('/valve_events', drv['events'])):
         assert got[topic][0] - sent in (0, 1), (topic, got[topic][0], sent)

@@ -1,4 +1,4 @@
-"""Fixtures for the planner node tests (planner_node as a real process).
+"""Fixtures for the planner node tests (the planner executable as a real process).
 
 Processes, domains and the rclpy harness are ctamd_testing's: NodeProcess
 (SIGINT → SIGTERM, by PID), ros_env (DDS on loopback, this test's
@@ -40,9 +40,9 @@ def presolved_cache():
 def have_ros():
     pytest.importorskip('rclpy')
     pytest.importorskip('ctamd_interfaces.srv')
-    exe = find_executable('ctamd_planner', 'planner_node')
+    exe = find_executable('ctamd_planner', 'planner')
     if exe is None:
-        pytest.skip('ctamd_planner planner_node is not installed (bash scripts/setup.sh)')
+        pytest.skip('ctamd_planner planner is not installed (bash scripts/setup.sh)')
     return exe
 
 
@@ -64,7 +64,7 @@ class Client:
         self.node = self.ros.node
         # deeper than the default KEEP_LAST 10, so a burst of 100 requests (and their answers) is kept
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=256, reliability=ReliabilityPolicy.RELIABLE)
-        self.cli = self.ros.client(PlanTrajectory, 'plan_trajectory', qos)
+        self.cli = self.ros.client(PlanTrajectory, '/planner/plan_trajectory', qos)
 
     def spin_until(self, pred, timeout: float, step: float = 0.02) -> bool:
         return self.ros.spin_until(pred, timeout, step)

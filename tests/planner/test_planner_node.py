@@ -1,4 +1,4 @@
-"""planner_node between real processes: the installed executable, a client in this process.
+"""The planner node between real processes: the installed executable, a client in this process.
 
 One node serves the whole module (start-up ≈ 2 s), started from a params file
 with the suite's shared /** section (control_rate_hz used as the default

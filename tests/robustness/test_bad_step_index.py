@@ -34,10 +34,10 @@ def test_one_state_with_step_2_pow_63_does_not_wedge_the_driver(tmp_path, ros_do
     ros.subscribe(EngineState, 'engine/state', lambda m: steps.append(m.step), LOCKSTEP_QOS)
     bad_pub = ros.publisher(ActuatorState, 'actuator/state', LOCKSTEP_QOS)
     env = ros_env(ros_domain)
-    sim = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env, tmp_path / 'sim.log',
-                      ['-r', '__node:=sim', '-p', f'valves.names:=[{VALVES}]', '-p', 'watchdog_timeout:=3600.0'])
-    drv = NodeProcess(node_command('ctamd_driver', 'driver_node', 'ctamd_driver.driver_node'), env,
-                      tmp_path / 'driver.log', ['-r', '__node:=driver', '-p', 'supervisor.stale_timeout_s:=60.0'])
+    sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
+                      ['-p', f'valves.names:=[{VALVES}]', '-p', 'watchdog_timeout:=3600.0'])
+    drv = NodeProcess(node_command('ctamd_driver', 'driver'), env,
+                      tmp_path / 'driver.log', ['-p', 'supervisor.stale_timeout_s:=60.0'])
     try:
         sim.start()
         drv.start()

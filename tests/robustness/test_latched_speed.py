@@ -39,16 +39,16 @@ def test_a_late_sim_and_driver_get_the_latched_speed(tmp_path, ros_domain, rclpy
         resp.code, resp.message = PlanTrajectory.Response.INFEASIBLE, 'test planner plans nothing'
         return resp
 
-    ros.node.create_service(PlanTrajectory, 'plan_trajectory', plan)
+    ros.node.create_service(PlanTrajectory, '/planner/plan_trajectory', plan)
     ros.publisher(EngineCommand, 'engine/command', LATCHED).publish(EngineCommand(speed_rpm=RPM))
     commanded = []
     ros.subscribe(EngineState, 'engine/state', lambda m: commanded.append(m.speed_command_rpm), LOCKSTEP_QOS)
     ros.spin(0.5)                                   # published before anyone listens: only the latch can deliver
     env = ros_env(ros_domain)
-    sim = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env, tmp_path / 'sim.log',
-                      ['-r', '__node:=sim', '-p', f'valves.names:=[{VALVES}]', '-p', 'watchdog_timeout:=60.0'])
-    drv = NodeProcess(node_command('ctamd_driver', 'driver_node', 'ctamd_driver.driver_node'), env,
-                      tmp_path / 'driver.log', ['-r', '__node:=driver', '-p', 'plans.prefetch_rpm:=[6000.0]',
+    sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
+                      ['-p', f'valves.names:=[{VALVES}]', '-p', 'watchdog_timeout:=60.0'])
+    drv = NodeProcess(node_command('ctamd_driver', 'driver'), env,
+                      tmp_path / 'driver.log', ['-p', 'plans.prefetch_rpm:=[6000.0]',
                                                 '-p', 'supervisor.stale_timeout_s:=60.0'])
     try:
         sim.start()

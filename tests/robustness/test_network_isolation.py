@@ -1,6 +1,6 @@
 """Issue 12 item 21: the suite is not reachable from the network.
 
-(a) ``ss -lunp``: with a sim_node (free_run) and a planner_node (presolve:=false)
+(a) ``ss -lunp``: with a sim (free_run) and a planner (presolve:=false)
     running in the environment ctamd_testing.process.ros_env gives them, none of
     their UDP sockets is bound outside 127.0.0.0/8.
 (b) a participant in a network namespace the test creates (a veth pair with
@@ -41,18 +41,17 @@ HERE = Path(__file__).resolve().parent
 
 @pytest.fixture
 def suite(tmp_path, ros_domain):
-    """A sim_node in free_run and a planner_node with presolve:=false, as the suite starts them."""
+    """A sim in free_run and a planner with presolve:=false, as the suite starts them."""
     env = ros_env(ros_domain)
-    procs = [NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env,
+    procs = [NodeProcess(node_command('ctamd_sim', 'sim'), env,
                          tmp_path / 'sim.log', [*SIM_ARGS]).start(),
-             NodeProcess(node_command('ctamd_planner', 'planner_node', 'ctamd_planner.planner_node'), env,
+             NodeProcess(node_command('ctamd_planner', 'planner'), env,
                          tmp_path / 'planner.log', ['-p', 'presolve:=false', '-p', f'cache_dir:={tmp_path / "c"}']).start()]
     try:
         with RosHarness('isolation_local', ros_domain) as ros:
             states = ros.collect(EngineState, 'engine/state', LOCKSTEP_QOS)
             assert ros.spin_until(lambda: len(states) >= 3, STARTUP_TIMEOUT, alive=procs), 'no engine/state on localhost'
-            assert ros.spin_until(lambda: '/plan_trajectory' in dict(ros.node.get_service_names_and_types())
-                                  or '/planner/plan_trajectory' in dict(ros.node.get_service_names_and_types()),
+            assert ros.spin_until(lambda: '/planner/plan_trajectory' in dict(ros.node.get_service_names_and_types()),
                                   STARTUP_TIMEOUT, alive=procs), 'no planner service on localhost'
             yield procs, ros, states
     finally:
@@ -216,7 +215,7 @@ def test_a_node_without_isolation_does_not_start(case, tmp_path, ros_domain):
         bad.write_text('<profiles><participant profile_name="p" is_default_profile="true"><rtps>'
                        '<useBuiltinTransports>true</useBuiltinTransports></rtps></participant></profiles>')
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(bad)
-    sim = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env, tmp_path / 'sim.log',
+    sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
                       SIM_ARGS).start()
     try:
         rc = sim.wait(STARTUP_TIMEOUT)
@@ -233,7 +232,7 @@ def test_the_opt_out_starts_with_a_warning(tmp_path, ros_domain):
     env = ros_env(ros_domain, {'CTAMD_ALLOW_NETWORK': '1'})
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    sim = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env, tmp_path / 'sim.log',
+    sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
                       SIM_ARGS).start()
     try:
         sim.wait_for_log('WARNING: CTAMD_ALLOW_NETWORK=1', STARTUP_TIMEOUT)

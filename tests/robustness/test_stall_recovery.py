@@ -25,10 +25,10 @@ TIMEOUT = 90.0          # s of wall time: start-up on a loaded 2-core machine
 @pytest.mark.timeout(300)
 def test_a_3_s_sigstop_of_the_driver_recovers_without_a_reset(tmp_path, ros_domain):  # noqa: F811
     env = ros_env(ros_domain)
-    sim = NodeProcess(node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node'), env, tmp_path / 'sim.log',
-                      ['-r', '__node:=sim', '-p', f'valves.names:=[{VALVES}]'])
-    drv = NodeProcess(node_command('ctamd_driver', 'driver_node', 'ctamd_driver.driver_node'), env,
-                      tmp_path / 'driver.log', ['-r', '__node:=driver', '-p', 'supervisor.stale_timeout_s:=2.0'])
+    sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
+                      ['-p', f'valves.names:=[{VALVES}]'])
+    drv = NodeProcess(node_command('ctamd_driver', 'driver'), env,
+                      tmp_path / 'driver.log', ['-p', 'supervisor.stale_timeout_s:=2.0'])
     try:
         sim.start()
         drv.start()

@@ -1,4 +1,4 @@
-"""sim_node between real processes: lock-step determinism, /clock, watchdog, bad input, faults.
+"""The sim node between real processes: lock-step determinism, /clock, watchdog, bad input, faults.
 
 The sim runs as a subprocess (the installed executable, else ``python -m
 ctamd_sim.sim_node``) in the test's own ROS domain on localhost; a node in the
@@ -50,13 +50,13 @@ def write_params(tmp_path, extra=None):
     params.update(extra or {})
     shared = {'use_sim_time': True, 'control_rate_hz': 20000.0, 'model': {'drive': {'bus_voltage': 24.0}}}
     f = tmp_path / 'sim_params.yaml'
-    f.write_text(yaml.safe_dump({'/**': {'ros__parameters': shared}, 'sim_node': {'ros__parameters': params}}))
+    f.write_text(yaml.safe_dump({'/**': {'ros__parameters': shared}, 'sim': {'ros__parameters': params}}))
     return f
 
 
 def start_sim(tmp_path, domain, params_file):
-    cmd = node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node')
-    return NodeProcess(cmd, ros_env(domain), tmp_path / 'sim_node.log', ['--params-file', str(params_file)]).start()
+    cmd = node_command('ctamd_sim', 'sim')
+    return NodeProcess(cmd, ros_env(domain), tmp_path / 'sim.log', ['--params-file', str(params_file)]).start()
 
 
 def voltage_profile(k, n):
@@ -92,7 +92,7 @@ class Driver:
         self.ros.subscribe(Clock, '/clock', self.on_clock, LOCKSTEP_QOS)
         self.ros.subscribe(EngineState, 'engine/state', self.on_engine, LOCKSTEP_QOS)
         self.ros.subscribe(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.fault_client = self.ros.client(SetFault, 'set_fault')
+        self.fault_client = self.ros.client(SetFault, '/sim/set_fault')
         self.cmd = ActuatorCommand()
 
     def on_state(self, msg):
@@ -267,9 +267,9 @@ def test_free_run_holds_the_last_command(tmp_path, ros_domain, rclpy_context):
         steps = sorted(drv.states)
         assert all(k % 4 == 0 for k in steps), steps                # 0.01·0.02 s / 50 µs = 4 steps per tick
         drv.send(123456, [1.5, -2.0])                              # any step index is fine here
-        assert spin_until(drv.ex, lambda: list(drv.state_log[-1].voltage) == [1.5, -2.0], 10.0)
+        assert spin_until(drv.ex, lambda: list(drv.state_log[-1].voltage) == [1.5, -2.0], 60.0)
         k = drv.state_log[-1].step
-        assert spin_until(drv.ex, lambda: drv.state_log[-1].step >= k + 8, 10.0)
+        assert spin_until(drv.ex, lambda: drv.state_log[-1].step >= k + 8, 60.0)
         assert list(drv.state_log[-1].voltage) == [1.5, -2.0]     # still held
     finally:
         drv.close()

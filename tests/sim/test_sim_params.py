@@ -1,4 +1,4 @@
-"""sim_node's parameters through the real ROS services: describe, read-only, live, bad values.
+"""The sim node's parameters through the real ROS services: describe, read-only, live, bad values.
 
 What ``ros2 param describe`` and ``ros2 param set`` see: every parameter has the
 type, range and read-only flag of ctamd_sim.parameters.SCHEMA; a read-only or
@@ -35,9 +35,9 @@ TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_IN
 
 
 def start_sim(tmp_path, domain, params):
-    cmd = node_command('ctamd_sim', 'sim_node', 'ctamd_sim.sim_node')
+    cmd = node_command('ctamd_sim', 'sim')
     args = [a for kv in params for a in ('-p', kv)]
-    return NodeProcess(cmd, ros_env(domain), tmp_path / 'sim_node.log', args).start()
+    return NodeProcess(cmd, ros_env(domain), tmp_path / 'sim.log', args).start()
 
 
 class ParamClient:
@@ -45,8 +45,8 @@ class ParamClient:
         self.node = rclpy.create_node('param_client', context=ctx)
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
-        self.describe_cli = self.node.create_client(DescribeParameters, '/sim_node/describe_parameters')
-        self.set_cli = self.node.create_client(SetParameters, '/sim_node/set_parameters')
+        self.describe_cli = self.node.create_client(DescribeParameters, '/sim/describe_parameters')
+        self.set_cli = self.node.create_client(SetParameters, '/sim/set_parameters')
         self.counts = {'joint_states': 0, 'engine_state': 0}
         self.node.create_subscription(JointState, 'joint_states', lambda _m: self._count('joint_states'), VIEWER_QOS)
         self.node.create_subscription(EngineState, 'engine/state', lambda _m: self._count('engine_state'),

@@ -23,7 +23,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'driver_node = ctamd_driver.driver_node:main',
+            'driver = ctamd_driver.driver_node:main',
         ],
     },
 )

@@ -20,5 +20,5 @@ setup(
     maintainer_email='dev@ctamd.example',
     description='Minimum-ohmic-loss CTAMD valve trajectory planner.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['planner_node = ctamd_planner.planner_node:main']},
+    entry_points={'console_scripts': ['planner = ctamd_planner.planner_node:main']},
 )

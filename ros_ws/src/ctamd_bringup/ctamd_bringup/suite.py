@@ -76,10 +76,10 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
         # The driver keeps the engine running on cached plans if the planner dies.
         # The engine starts once the planner has its speed grid solved (or cached),
         # so the first events already have plans.
-        NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False, ready_log=r'presolve done'),
+        NodeSpec('planner', 'ctamd_planner', 'planner', required=False, ready_log=r'presolve done'),
         # Lock-step starts only once the recorder listens too: no step is lost.
-        NodeSpec('sim', 'ctamd_sim', 'sim_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
-        NodeSpec('driver', 'ctamd_driver', 'driver_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        NodeSpec('sim', 'ctamd_sim', 'sim', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        NodeSpec('driver', 'ctamd_driver', 'driver', parameters={'wait_for_subscribers': 2} if bag_path else {}),
     ]
     if profile:
         # The profile player exits when the profile ends: that ends the run.
@@ -91,8 +91,8 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
 def stop_order(nodes: list[NodeSpec]) -> list[NodeSpec]:
     """The lock-step source (the sim) first, so nothing new is sent while the
     others stop; the recorder last, so the bag gets everything sent."""
-    rank = {'sim_node': 0, 'recorder': 2}
-    return sorted(reversed(nodes), key=lambda n: rank.get(n.executable, 1))
+    rank = {'sim': 0, 'recorder': 2}
+    return sorted(reversed(nodes), key=lambda n: rank.get(n.name, 1))
 
 
 def default_params_file() -> Path:

@@ -82,3 +82,11 @@ def test_launch_starts_the_supervisors_nodes(monkeypatch):
 def test_launch_without_profile_or_recording(monkeypatch):
     nodes = _load_launch(monkeypatch, {'params': str(BASE)})
     assert [n.kwargs['name'] for n in nodes] == [s.name for s in suite_nodes()]
+
+
+def test_every_node_is_named_like_its_executable_and_its_engine_yaml_section():
+    """ros2 run PKG NAME starts the node NAME, which reads the `NAME:` section (issue 12 item 4)."""
+    nodes = suite_nodes(profile='3000:1', bag_path='bag')
+    assert [(n.name, n.executable) for n in nodes] == [(n.name, n.name) for n in nodes]
+    sections = set(yaml.safe_load(BASE.read_text())) - {'/**'}
+    assert sections <= {n.name for n in nodes}, sections

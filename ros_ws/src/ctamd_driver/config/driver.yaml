@@ -1,6 +1,6 @@
 # driver parameters: every key with its default and what it means.
 # GENERATED from ctamd_driver.parameters:SCHEMA by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
-#   ros2 run ctamd_driver driver_node --ros-args --params-file config/driver.yaml
+#   ros2 run ctamd_driver driver --ros-args --params-file config/driver.yaml
 # use_sim_time, control_rate_hz, model_file and model.* are the suite-wide keys: the engine YAML
 # (ctamd_bringup/config/engine.yaml) sets them once for every node in its /** section.
 # Read-only keys are read once at start-up; (live) keys can be changed with ros2 param set.

@@ -1,11 +1,12 @@
-"""The driver node: DriverCore, LockStepClient and PlanClient wired to ROS (``ros2 run ctamd_driver driver_node``).
+"""The driver node: DriverCore, LockStepClient and PlanClient wired to ROS (``ros2 run ctamd_driver driver``).
 
 Subscribes  engine/command (EngineCommand), engine/state (EngineState), actuator/state (ActuatorState)
 Publishes   actuator/command (ActuatorCommand: the lock-step answer, sent from the state callback,
             never waiting on the planner), controller_state (every `controller_state_decimation`
             steps), valve_events (ValveEvent, one per transition), /diagnostics
-Services    reset_faults (std_srvs/Trigger), enable (std_srvs/SetBool)
-Client      plan_trajectory (PlanTrajectory), call_async from a wall-clock timer (PlanClient decides);
+Services    ~/reset_faults (std_srvs/Trigger), ~/enable (std_srvs/SetBool): /driver/...
+Client      planner/plan_trajectory (PlanTrajectory; relative, so /planner/plan_trajectory at the root
+            and it follows a namespace or remap), call_async from a wall-clock timer (PlanClient decides);
             an answer is checked (size cap, validation, resampling) on a worker thread, and the checked
             plan stored from the next plan tick, so a big answer never holds the lock-step callback
 
@@ -72,9 +73,9 @@ class DriverNode(Node):
         self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
         self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
-        self.create_service(Trigger, 'reset_faults', self._on_reset)
-        self.create_service(SetBool, 'enable', self._on_enable)
-        self.planner = self.create_client(PlanTrajectory, 'plan_trajectory')
+        self.create_service(Trigger, '~/reset_faults', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.planner = self.create_client(PlanTrajectory, 'planner/plan_trajectory')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(g['plan_request_period'], self._plan_tick, clock=steady)
         self.create_timer(g['stale_check_period'], self._stale_tick, clock=steady)
@@ -214,7 +215,7 @@ def _final_counters(node: DriverNode):
         node.core.flush_log()
         node._drain_log()
     # the last /diagnostics may be up to a period old
-    print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
+    print('[driver] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
 
 
 def main(args=None):

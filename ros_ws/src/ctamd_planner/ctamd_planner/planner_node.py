@@ -1,8 +1,8 @@
 """The planner node: rclpy wiring around the PlannerFrontEnd (frontend.py).
 
-    ros2 run ctamd_planner planner_node --ros-args --params-file planner.yaml
+    ros2 run ctamd_planner planner --ros-args --params-file planner.yaml
 
-Service ``plan_trajectory`` (ctamd_interfaces/srv/PlanTrajectory), topic
+Service ``~/plan_trajectory`` (/planner/plan_trajectory) (ctamd_interfaces/srv/PlanTrajectory), topic
 ``planned_trajectory`` (ctamd_interfaces/msg/ValveTrajectory, RELIABLE +
 TRANSIENT_LOCAL, one publisher per (valve kind, direction) so the latest plans
 of every pair reach late joiners).  See the package README for parameters.
@@ -57,7 +57,7 @@ class PlannerNode(Node):
         # services default to KEEP_LAST 10: a burst of requests would lose all but ~10
         srv_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['service_queue_depth'],
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, qos_profile=srv_qos,
+        self.srv = self.create_service(PlanTrajectory, '~/plan_trajectory', self._on_request, qos_profile=srv_qos,
                                        callback_group=ReentrantCallbackGroup())
         if cache.errors:
             log.warning(f'{len(cache.errors)} unreadable cache entries ignored')

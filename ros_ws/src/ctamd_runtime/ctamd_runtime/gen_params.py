@@ -28,12 +28,11 @@ SRC = Path(__file__).resolve().parents[2]      # ros_ws/src (the source tree, al
 
 @dataclass(frozen=True)
 class NodeParams:
-    node: str              # node name: the params-file section and the README marker
+    node: str              # node name = executable = its params-file section (engine YAML too) and README marker
     schema: str            # 'module:ATTRIBUTE' of its Schema
     package: str           # package folder under ros_ws/src
     yaml: str              # the generated params file, relative to the package
     run: str               # how to run it with that file (a comment in the YAML)
-    engine_section: str = ''   # its section in ctamd_bringup's engine.yaml ('' = the node name)
     readme: str = 'README.md'
 
     def load(self) -> Schema:
@@ -42,17 +41,17 @@ class NodeParams:
 
 
 NODES: tuple[NodeParams, ...] = (
-    NodeParams('sim_node', 'ctamd_sim.parameters:SCHEMA', 'ctamd_sim', 'config/sim.yaml',
-               'ros2 run ctamd_sim sim_node --ros-args --params-file config/sim.yaml', engine_section='sim'),
+    NodeParams('sim', 'ctamd_sim.parameters:SCHEMA', 'ctamd_sim', 'config/sim.yaml',
+               'ros2 run ctamd_sim sim --ros-args --params-file config/sim.yaml'),
     NodeParams('recorder', 'ctamd_bringup.parameters:RECORDER', 'ctamd_bringup', 'config/recorder.yaml',
                'ros2 run ctamd_bringup recorder --ros-args --params-file config/recorder.yaml'),
     NodeParams('speed_profile', 'ctamd_bringup.parameters:SPEED_PROFILE', 'ctamd_bringup',
                'config/speed_profile.yaml',
                'ros2 run ctamd_bringup speed_profile --ros-args --params-file config/speed_profile.yaml'),
     NodeParams('planner', 'ctamd_planner.parameters:SCHEMA', 'ctamd_planner', 'config/planner.yaml',
-               'ros2 run ctamd_planner planner_node --ros-args --params-file config/planner.yaml'),
+               'ros2 run ctamd_planner planner --ros-args --params-file config/planner.yaml'),
     NodeParams('driver', 'ctamd_driver.parameters:SCHEMA', 'ctamd_driver', 'config/driver.yaml',
-               'ros2 run ctamd_driver driver_node --ros-args --params-file config/driver.yaml'),
+               'ros2 run ctamd_driver driver --ros-args --params-file config/driver.yaml'),
 )
 
 ENGINE_YAML = 'ctamd_bringup/config/engine.yaml'

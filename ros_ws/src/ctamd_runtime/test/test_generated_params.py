@@ -47,7 +47,8 @@ def test_engine_yaml_sections_resolve_under_their_schemas():
     assert shared['model.drive.topology'] == 'h_bridge'
     checked = 0
     for n in gen_params.NODES:
-        section = n.engine_section or n.node
-        n.load().resolve(params_file_section(doc, section))    # ConfigError names a bad key
-        checked += section in doc
+        n.load().resolve(params_file_section(doc, n.node))    # ConfigError names a bad key
+        checked += n.node in doc
     assert checked >= 1
+    # every section is a node's default name (a `sim_node` default silently ignored `sim:`)
+    assert set(doc) - {'/**'} <= {n.node for n in gen_params.NODES}

@@ -1,10 +1,10 @@
-# sim_node parameters: every key with its default and what it means.
+# sim parameters: every key with its default and what it means.
 # GENERATED from ctamd_sim.parameters:SCHEMA by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
-#   ros2 run ctamd_sim sim_node --ros-args --params-file config/sim.yaml
+#   ros2 run ctamd_sim sim --ros-args --params-file config/sim.yaml
 # use_sim_time, control_rate_hz, model_file and model.* are the suite-wide keys: the engine YAML
 # (ctamd_bringup/config/engine.yaml) sets them once for every node in its /** section.
 # Read-only keys are read once at start-up; (live) keys can be changed with ros2 param set.
-sim_node:
+sim:
   ros__parameters:
     use_sim_time: false              # follow /clock (the suite runs on simulated time; the engine YAML sets it in /**)
     control_rate_hz: 20000.0         # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)

@@ -5,7 +5,7 @@ Every key is a dotted path (``drive.topology``); :func:`resolve` merges a
 (:mod:`ctamd_sim.parameters`) declares one ROS parameter per key from the same
 table, so a ROS params file and an in-process config dict use identical names:
 
-    sim_node:
+    sim:
       ros__parameters:
         control_rate_hz: 20000.0
         drive:

@@ -14,7 +14,7 @@ Quick start::
 
 Configuration: a mapping with the keys of :mod:`ctamd_sim.config` (nested or
 dotted), or a YAML file (``EngineSim.from_yaml``) holding that mapping — a ROS
-parameter file works too (its ``sim_node`` / ``/**`` ``ros__parameters``).
+parameter file works too (its ``sim`` / ``/**`` ``ros__parameters``).
 The actuator/drive model comes from ``suite`` (a ctamd_model SuiteParams) or
 else from the config's ``model_file`` through ctamd_model.load_suite ('' = the
 shipped defaults).  The integrator backend (``backend``) is a
@@ -151,11 +151,11 @@ class EngineSim:
     @classmethod
     def from_yaml(cls, path, suite: SuiteParams | None = None, node_name: str | None = None) -> 'EngineSim':
         """A YAML mapping of config keys, or a ROS params file: its ``/**`` section overlaid with
-        the node's (``node_name``; default: ``sim_node`` and ``sim``, the bringup's name).  Its
+        the node's (``node_name``; default: ``sim``, the node's name).  Its
         ``model.*`` overrides apply on top of ``model_file``, as in the node."""
         doc = yaml.safe_load(Path(path).read_text()) or {}
         if any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
-            merged = params_file_section(doc, *([node_name] if node_name else ['sim_node', 'sim']))
+            merged = params_file_section(doc, *([node_name] if node_name else ['sim']))
             # as in ROS: only the declared overrides (a torque shape comes with the model file)
             model = {k: v for k, v in merged.items() if k.startswith('model.') and k in SHARED}
             if suite is None and model:

@@ -255,5 +255,5 @@ class LockStepServer:
         return rate
 
     def summary(self) -> str:
-        """'step N k=v ...': the final counters line (after '[sim_node] final: ')."""
+        """'step N k=v ...': the final counters line (after '[sim] final: ')."""
         return f'step {self.sim.step_index} ' + ' '.join(f'{k}={v}' for k, v in self.counters.items())

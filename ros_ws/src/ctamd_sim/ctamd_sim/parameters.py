@@ -1,4 +1,4 @@
-"""Every parameter of sim_node: the suite-wide keys, the node's wiring and the EngineSim config.
+"""Every parameter of the sim node: the suite-wide keys, the node's wiring and the EngineSim config.
 
 Two are live (the node applies a new value at once): the publishing
 decimations ``joint_states_every`` and ``engine_state_every``.  Everything

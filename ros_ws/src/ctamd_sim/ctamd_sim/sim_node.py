@@ -1,4 +1,4 @@
-"""sim_node: the ROS 2 wiring of :class:`ctamd_sim.EngineSim`.
+"""The sim node (``ros2 run ctamd_sim sim``, node name ``sim``): the ROS 2 wiring of :class:`ctamd_sim.EngineSim`.
 
 The lock-step protocol is :class:`ctamd_sim.lockstep.LockStepServer`, the messages
 are built by :mod:`ctamd_sim.convert`; this node declares the parameters, creates
@@ -61,7 +61,7 @@ def watch_parameters(node):
 
 class SimNode(Node):
     def __init__(self, **kwargs):
-        super().__init__('sim_node', **kwargs)
+        super().__init__('sim', **kwargs)
         # The sim *is* the clock: with use_sim_time (e.g. from a shared /** section) rclpy would
         # subscribe this node to its own /clock at the step rate.  Its timers are steady anyway.
         if self.get_parameter('use_sim_time').value:
@@ -85,7 +85,7 @@ class SimNode(Node):
         watch_parameters(self)
         self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
-        self.create_service(SetFault, 'set_fault', self._on_set_fault)
+        self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.server.timer_period, self.server.on_timer, clock=steady)
@@ -123,7 +123,7 @@ class SimNode(Node):
 
 
 def _lean_requested(argv) -> bool:
-    """parameter_services:=false on the command line, or in a --params-file (sim_node, sim or /**
+    """parameter_services:=false on the command line, or in a --params-file (sim or /**
     section).  Read before the node exists: rclpy starts the parameter services in the Node constructor."""
     argv = list(argv or [])
     if any(a.replace(' ', '').lower() == 'parameter_services:=false' for a in argv):
@@ -137,14 +137,14 @@ def _lean_requested(argv) -> bool:
             except (OSError, ValueError, yaml.YAMLError):
                 return False      # rclpy reports an unreadable params file itself
             if any(((doc.get(sect) or {}).get('ros__parameters') or {}).get('parameter_services') is False
-                   for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim')):
+                   for sect in ('/**', 'sim', '/sim')):
                 return True
     return False
 
 
 def _final_counters(node: SimNode):
     # the last /diagnostics may be up to a period old
-    print(f'[sim_node] final: {node.server.summary()}', flush=True)
+    print(f'[sim] final: {node.server.summary()}', flush=True)
 
 
 def main(args=None):

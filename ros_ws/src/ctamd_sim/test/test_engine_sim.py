@@ -37,7 +37,7 @@ def test_config_is_validated_and_sim_yaml_lists_every_key():
     with pytest.raises(ParameterError, match='unknown valve'):
         EngineSim({'faults.stuck': ['cyl1_intake_z']})
     f = Path(__file__).resolve().parents[1] / 'config' / 'sim.yaml'
-    params = yaml.safe_load(f.read_text())['sim_node']['ros__parameters']
+    params = yaml.safe_load(f.read_text())['sim']['ros__parameters']
     flat = simcfg.flatten(params)
     assert {k.name for k in simcfg.SCHEMA} <= set(flat)
     assert {k: flat[k] for k in simcfg.BY_NAME} == {k: v for k, v in simcfg.defaults().items()

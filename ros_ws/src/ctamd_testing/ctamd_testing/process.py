@@ -49,12 +49,22 @@ def executable_path(package: str, executable: str) -> Path:
     return path
 
 
+def entry_module(package: str, executable: str) -> str | None:
+    """The module of console script ``executable`` of ``package`` (``sim`` → ``ctamd_sim.sim_node``), or None."""
+    from importlib.metadata import entry_points
+    for ep in entry_points(group='console_scripts', name=executable):
+        if ep.module.split('.')[0] == package:
+            return ep.module
+    return None
+
+
 def find_executable(package: str, executable: str, module: str | None = None) -> Path | None:
     """:func:`executable_path`, or None when it is not installed or its module
-    (default <package>.<executable>) does not import (a declared-but-unwritten node)."""
+    (default: its console script's) does not import (a declared-but-unwritten node)."""
     try:
         path = executable_path(package, executable)
-        if importlib.util.find_spec(module or f'{package}.{executable}') is None:
+        module = module or entry_module(package, executable)
+        if module is None or importlib.util.find_spec(module) is None:
             return None
     except (FileNotFoundError, ImportError):
         return None
@@ -62,10 +72,11 @@ def find_executable(package: str, executable: str, module: str | None = None) ->
 
 
 def node_command(package: str, executable: str, module: str | None = None) -> list[str]:
-    """The installed executable if built, else ``python -m module``."""
+    """The installed executable if built, else ``python -m module`` (default: its console script's module)."""
     try:
         return [str(executable_path(package, executable))]
     except FileNotFoundError:
+        module = module or entry_module(package, executable)
         if module is None:
             raise
     return [sys.executable, '-m', module]
