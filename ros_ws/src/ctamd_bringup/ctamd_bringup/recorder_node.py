@@ -4,6 +4,9 @@ Like ``ros2 bag record`` (which PyPI does not ship): each topic is subscribed
 as soon as a publisher appears, with QoS adapted to what the publishers offer
 (reliable if they all are, transient-local if they all are, so latched plans
 arrive), as raw CDR bytes written straight to the bag — no decode, no copy.
+The suite's topics are recorded with the suite's types (:mod:`ctamd_bringup.recording`),
+whatever else publishes there; a publisher of another type is warned about
+(topic, type, node) and counted in the final report.
 Timestamps are the node clock (simulated time under use_sim_time), so a rerun
 gives the same bag.  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
 ``ros2 run ctamd_bringup bag_reindex BAG`` recovers.
@@ -31,7 +34,10 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .suite import RELIABLE_TOPIC_TYPES
+from .recording import SUBSCRIBED_AT_START, TypeGuard, suite_type
+
+
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
 
 
 def message_class(type_name: str):
@@ -67,13 +73,16 @@ class Recorder(Node):
         self.bag_path = Path(cfg['bag_path'] or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}')
         self.depth = cfg['depth']
         self.pending = {self.resolve_topic_name(t): t for t in cfg['topics']}
+        self.watched = dict(self.pending)     # every recorded topic, for the type check
         n_topics = len(self.pending)
         self.bag = BagWriter(self.bag_path, suite_typestore(), flush_interval=cfg['flush_interval_s'])
         self._store_model(cfg['model_file'], model_overrides(cfg))
         self.subs = []
+        self.types: dict[str, str] = {}       # topic -> the type it is recorded as
+        self.guard = TypeGuard()
         for topic, name in list(self.pending.items()):
-            if name.lstrip('/') in RELIABLE_TOPIC_TYPES:
-                self._subscribe(topic, RELIABLE_TOPIC_TYPES[name.lstrip('/')], [], reliable=True)
+            if name.lstrip('/') in SUBSCRIBED_AT_START:
+                self._subscribe(topic, suite_type(name), [], reliable=True)
         # A wall-clock timer: discovery must go on even before /clock ticks.
         self.create_timer(cfg['discovery_period_s'], self._discover,
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
@@ -89,18 +98,34 @@ class Recorder(Node):
         self.bag.writer.set_custom_data(MODEL_KEY, yaml.safe_dump(params.to_dict()))
 
     def _discover(self):
-        for topic in list(self.pending):
+        for topic, name in list(self.pending.items()):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
-            type_name = infos[0].topic_type
+            type_name = suite_type(name) or infos[0].topic_type     # outside the suite: the first one's
+            mine = [i for i in infos if i.topic_type == type_name]
+            if not mine:
+                continue                     # only wrong-typed publishers so far (reported below)
             try:
                 cls = message_class(type_name)
             except (ImportError, AttributeError, ValueError) as e:
                 self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
                 del self.pending[topic]
                 continue
-            self._subscribe(topic, type_name, [i.qos_profile for i in infos], cls=cls)
+            self._subscribe(topic, type_name, [i.qos_profile for i in mine], cls=cls)
+        self._check_types()
+
+    def _check_types(self):
+        """Warn once about each publisher whose type is not the one its topic is recorded as."""
+        for topic, name in self.watched.items():
+            recorded = self.types.get(topic) or suite_type(name)
+            if recorded is None:
+                continue
+            pubs = [(f'{i.node_namespace.rstrip("/")}/{i.node_name}', i.topic_type)
+                    for i in self.get_publishers_info_by_topic(topic)
+                    if i.node_name != UNKNOWN_NODE]       # its node is not discovered yet: next time
+            for line in self.guard.check(topic, recorded, pubs):
+                self.get_logger().warning(line)
 
     def _subscribe(self, topic, type_name, offered, reliable=False, cls=None):
         cls = cls or message_class(type_name)
@@ -108,6 +133,7 @@ class Recorder(Node):
         if reliable:  # known reliable publishers, subscribed before they exist
             qos.reliability = ReliabilityPolicy.RELIABLE
             qos.durability = DurabilityPolicy.VOLATILE
+        self.types[topic] = type_name
         self.bag.add_topic(topic, type_name, [bag_qos(q) for q in offered] or [bag_qos(qos)])
         self.subs.append(self.create_subscription(
             cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True))
@@ -122,7 +148,8 @@ class Recorder(Node):
             self.bag.close()
         total = sum(self.bag.counts.values())
         lines = '\n'.join(f'  {n:9d}  {t}' for t, n in sorted(self.bag.counts.items()))
-        print(f'[recorder] closed {self.bag_path}: {total} messages\n{lines}', flush=True)
+        print(f'[recorder] closed {self.bag_path}: {total} messages\n{lines}\n'
+              f'[recorder] {self.guard.report()}', flush=True)
 
 
 def main(args=None):

@@ -19,23 +19,12 @@ from ctamd_model import TOPOLOGIES
 METHODS = ('nelder_mead', 'baseline', 'reference')
 
 # Topics the recorder takes by default (relative names, resolved in the
-# suite's namespace).  /clock is left out: every message is stamped.
+# suite's namespace).  /clock is left out: every message is stamped.  Their
+# types: ctamd_bringup.recording.TOPIC_TYPES.
 RECORDED_TOPICS = (
     'actuator/state', 'actuator/command', 'engine/state', 'engine/command',
     'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics',
 )
-
-# The suite's reliable topics and their types: the recorder subscribes to them
-# at start, before any node publishes, so a run's first steps are in the bag.
-RELIABLE_TOPIC_TYPES = {
-    'actuator/state': 'ctamd_interfaces/msg/ActuatorState',
-    'actuator/command': 'ctamd_interfaces/msg/ActuatorCommand',
-    'engine/state': 'ctamd_interfaces/msg/EngineState',
-    'engine/command': 'ctamd_interfaces/msg/EngineCommand',
-    'valve_events': 'ctamd_interfaces/msg/ValveEvent',
-    'controller_state': 'ctamd_interfaces/msg/ControllerState',
-    'planned_trajectory': 'ctamd_interfaces/msg/ValveTrajectory',
-}
 
 
 @dataclass(frozen=True)
