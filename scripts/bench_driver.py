@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of the driver's control step (no DDS in the loop).
 
-    python scripts/bench_driver.py [--valves 16] [--steps 4000]
+    python scripts/bench_driver.py [--valves 16] [--steps 4000] [--part all|core|node]
 
 Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
@@ -31,10 +31,15 @@ def _plans():
     return out
 
 
+def bench_core_names(n_valves):
+    """The valves of an ``n_valves`` run (None: the sim's 16)."""
+    return None if n_valves >= 16 else [f'cyl{c}_{k}_a' for c in (1, 3, 4, 2) for k in ('intake', 'exhaust')][:n_valves]
+
+
 def bench_core(n_valves, steps):
     from ctamd_sim.engine_sim import EngineSim
     from ctamd_driver.driver_core import DriverCore
-    names = None if n_valves >= 16 else [f'cyl{c}_{k}_a' for c in (1, 3, 4, 2) for k in ('intake', 'exhaust')][:n_valves]
+    names = bench_core_names(n_valves)
     cfg = {'sensors.encoder_bits': 14, 'sensors.measure_velocity': False}
     if names:
         cfg['valves.names'] = names
@@ -100,7 +105,7 @@ def bench_node(sim_names, steps):
 
 
 def _report(what, ts):
-    ts = np.asarray(ts[200:]) * 1e6
+    ts = np.asarray(ts[min(200, len(ts) // 5):]) * 1e6        # without the warm-up (JIT, first plans)
     print(f'{what}: mean {ts.mean():.0f} µs, median {np.median(ts):.0f} µs, p99 {np.percentile(ts, 99):.0f} µs, '
           f'max {ts.max():.0f} µs  ({1e6 / ts.mean():.0f} steps/s if it were alone)')
 
@@ -108,17 +113,27 @@ def _report(what, ts):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--valves', type=int, default=16)
-    ap.add_argument('--steps', type=int, default=4000)
+    ap.add_argument('--steps', type=int, default=4000, help='steps per part (a short run: 300)')
+    ap.add_argument('--part', choices=('all', 'core', 'node'), default='all', help='which benchmark to run')
     a = ap.parse_args()
-    sim, ts = bench_core(a.valves, a.steps)
-    _report(f'DriverCore.step, {sim.n_valves} valves', ts)
+    if a.steps < 10:
+        ap.error('--steps must be at least 10')
+    if a.part != 'node':
+        sim, ts = bench_core(a.valves, a.steps)
+        _report(f'DriverCore.step, {sim.n_valves} valves', ts)
+        if a.part == 'core':
+            return
+        names = sim.valve_names
+    else:
+        from ctamd_sim.engine_sim import EngineSim
+        names = bench_core_names(a.valves) or EngineSim().valve_names
     try:
         import rclpy  # noqa: F401
         import ctamd_interfaces.msg  # noqa: F401
     except ImportError:
         print('node callback: skipped (no rclpy / ctamd_interfaces; source scripts/env.sh)')
         return
-    _report(f'DriverNode state callback, {sim.n_valves} valves', bench_node(sim.valve_names, a.steps))
+    _report(f'DriverNode state callback, {len(names)} valves', bench_node(names, a.steps))
 
 
 if __name__ == '__main__':
