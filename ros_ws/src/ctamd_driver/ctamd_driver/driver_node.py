@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
                                   ValveEvent)
 from ctamd_interfaces.srv import PlanTrajectory
-from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, LOCKSTEP_QOS, declare_schema, run_node
 
 from . import convert
 from .config import DriverConfig
@@ -40,10 +40,8 @@ from .lockstep import Action, LockStepClient, LoopTimer
 from .parameters import SCHEMA, suite_of
 from .plan_client import CheckedAnswer, PlanClient
 
-# One command is in flight at a time, but a recorder may lag: a reliable
-# writer drops what its history no longer holds, so keep 2000 steps.
-LOCKSTEP_QOS, EVENTS_QOS = (QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                                         depth=d, durability=DurabilityPolicy.VOLATILE) for d in (2000, 200))
+EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
+                        durability=DurabilityPolicy.VOLATILE)
 NO_ENGINE = EngineInput(0.0, 0.0, 0, None)
 
 

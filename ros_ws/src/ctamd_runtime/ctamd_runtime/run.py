@@ -54,7 +54,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from .network import require_isolation
@@ -64,6 +64,12 @@ from .schema import ConfigError, Param, Schema
 # latched, so a node that starts late still gets the speed (a volatile subscriber would not)
 ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# actuator/state, actuator/command, engine/state, controller_state and /clock, for the sim and the driver
+# alike: reliable and volatile (a late joiner must not get stale steps).  Lock-step needs one message in
+# flight, but a recorder may lag: a reliable writer drops what its history no longer holds, so keep 2000
+# steps (0.1 s simulated, seconds of wall time) for a slow reader to catch up.
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)

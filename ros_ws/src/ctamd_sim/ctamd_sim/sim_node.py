@@ -27,7 +27,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ctamd_model import ParameterError, SuiteParams
-from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node, watch_schema
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, LOCKSTEP_QOS, declare_schema, run_node, watch_schema
 from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
@@ -36,11 +36,6 @@ from .engine_sim import EngineSim, load_suite
 from .lockstep import SERVER_PARAMS, LockStepServer, Outputs
 from .parameters import LIVE_ATTRIBUTES, NODE, SCHEMA
 
-# Lock-step needs only one message in flight, but a recorder may lag: a
-# reliable writer drops what its history no longer holds, so keep 2000 steps
-# (0.1 s simulated, seconds of wall time) for a slow reader to catch up.
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
 
