@@ -76,6 +76,7 @@ class PlannerFrontEnd:
         self.publish, self.to_request = publish, to_request
         self.grid = sorted(set(config.grid))
         self.stats = {'requests': 0, 'errors': 0, 'from_cache': 0, 'solved': 0, 'shared': 0}
+        self._stats_lock = threading.Lock()     # answers run on several executor threads at once
         self._waiting = 0                   # requests waiting on a solve (admission control)
         self._waiting_lock = threading.Lock()
         self._active = 0                    # answers running (shutdown waits for them)
@@ -84,17 +85,21 @@ class PlannerFrontEnd:
         self._publish_lock = threading.Lock()
         self._presolve_thread: threading.Thread | None = None
 
+    def _count(self, key: str):
+        with self._stats_lock:
+            self.stats[key] += 1
+
     # -- requests ------------------------------------------------------------------
     def answer(self, fields, fill: Callable[[Served], None] = lambda served: None) -> Answer:
         """Answer one request; ``fill(served)`` writes the response's trajectory (a failure there is
         INTERNAL_ERROR)."""
         with self._running():
             t0 = time.monotonic()
-            self.stats['requests'] += 1
+            self._count('requests')
             try:
                 served = self.handle(self.to_request(fields))
                 fill(served)
-                self.stats['from_cache' if served.from_cache else 'solved'] += 1
+                self._count('from_cache' if served.from_cache else 'solved')
                 try:
                     self._publish(served)
                 except Exception as e:  # noqa: BLE001 - a publish failure must not lose the answer
@@ -102,11 +107,11 @@ class PlannerFrontEnd:
                 self.log.info(f'{served.message} [{1e3 * (time.monotonic() - t0):.1f} ms]')
                 return Answer(result_code(None), served.message, served)
             except PlannerError as e:
-                self.stats['errors'] += 1
+                self._count('errors')
                 self.log.warning(f'request {describe(fields)} -> code {e.code}: {e}', throttle_duration_sec=1.0)
                 return Answer(e.code, str(e))
             except Exception as e:  # noqa: BLE001 - never let a callback take the node down
-                self.stats['errors'] += 1
+                self._count('errors')
                 self.log.error(f'request {describe(fields)}: {traceback.format_exc()}')
                 return Answer(result_code(e), f'internal error: {type(e).__name__}: {e}')
 
@@ -124,7 +129,7 @@ class PlannerFrontEnd:
             try:
                 fut, shared = self.sched.submit(job)
                 if shared:
-                    self.stats['shared'] += 1
+                    self._count('shared')
                 try:
                     solved = fut.result(timeout=self.cfg.request_timeout)
                 except FutureTimeout:

@@ -260,3 +260,24 @@ def test_converters_of_a_failure_and_of_a_default_request():
     with pytest.raises(InvalidRequest) as e:
         converters.plan_request(request(direction='sideways'))
     assert e.value.field == 'direction'
+
+
+class _SlowDict(dict):
+    """A stats dict that yields the GIL between the read and the write of ``+= 1``: without a lock,
+    another thread's update in between is lost."""
+
+    def __setitem__(self, key, value):
+        time.sleep(0.0005)
+        super().__setitem__(key, value)
+
+
+def test_stats_counted_from_many_threads_lose_nothing():
+    fe, _log, _pub = make()
+    fe.stats = _SlowDict(fe.stats)
+    bad = request(engine_speed_rpm=-1.0)           # INVALID_REQUEST: answered at once, counted twice
+    threads = [threading.Thread(target=lambda: [fe.answer(bad) for _ in range(20)]) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert (fe.stats['requests'], fe.stats['errors']) == (160, 160)
