@@ -185,8 +185,15 @@ class DriverNode(Node):
         except Exception as e:  # noqa: BLE001 - a failed call must never take the node down
             self.plans.failed(r, e, time.monotonic())
             return
-        answer = convert.plan_answer(resp, r)
-        self._checker.submit(self._check, r, answer)
+        try:
+            answer = convert.plan_answer(resp, r)
+        except Exception as e:  # noqa: BLE001 - a malformed answer is a failed request, never one in flight for ever
+            self.plans.failed(r, e, time.monotonic())
+            return
+        try:
+            self._checker.submit(self._check, r, answer)
+        except RuntimeError:     # stopping: the pool is shut down
+            pass
 
     def _check(self, r, answer):          # on the worker thread
         try:
@@ -208,6 +215,11 @@ class DriverNode(Node):
                                                   self.plans.planner_available, self.stats))
 
 
+def _on_stop(node: DriverNode):
+    # no new plan checks; one running finishes on its own (it only reads the answer)
+    node._checker.shutdown(wait=False, cancel_futures=True)
+
+
 def _final_counters(node: DriverNode):
     if node.core is not None:           # the summaries of throttled lines still pending
         node.core.flush_log()
@@ -217,7 +229,8 @@ def _final_counters(node: DriverNode):
 
 
 def main(args=None):
-    return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_exit=_final_counters)
+    return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_stop=_on_stop,
+                    on_exit=_final_counters)
 
 
 if __name__ == '__main__':
