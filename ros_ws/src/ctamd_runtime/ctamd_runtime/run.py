@@ -248,6 +248,22 @@ def critical(what: str):
             stop.force(f'{what} done')
 
 
+def _cleanup(steps):
+    """Run each (function, argument) of ``steps`` (None: skipped); re-raise the first exception at the end."""
+    first = None
+    for step in steps:
+        if step is None:
+            continue
+        try:
+            step[0](step[1])
+        except BaseException as e:     # noqa: BLE001 - the later steps must still run
+            if first is not None:
+                traceback.print_exception(e)
+            first = first or e
+    if first is not None:
+        raise first
+
+
 def run_node(make_node: Callable[[], object], *, name: str, args=None,
              make_executor: Callable[[object], Executor] | None = None,
              config_errors: tuple[type[BaseException], ...] = (),
@@ -288,14 +304,11 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
         pass                      # someone shut the context down: a requested stop
     finally:
         try:
-            if node is not None and on_stop is not None:
-                on_stop(node)
-            if executor is not None:
-                executor.shutdown(timeout_sec=2.0)
-            if node is not None:
-                if on_exit is not None:
-                    on_exit(node)
-                node.destroy_node()
+            # every clean-up step runs even if an earlier one raised; the first error is re-raised after
+            _cleanup([(on_stop, node) if node is not None and on_stop is not None else None,
+                      (lambda ex: ex.shutdown(timeout_sec=2.0), executor) if executor is not None else None,
+                      (on_exit, node) if node is not None and on_exit is not None else None,
+                      (lambda n: n.destroy_node(), node) if node is not None else None])
         finally:
             rclpy.try_shutdown()
             _stop = None

@@ -32,8 +32,17 @@ class Busy(Node):
             self.pub.publish(UInt64(data=self.n))
         if self.mode == 'raise' and self.n % 2000 == 0 and self.n <= 6000:
             raise RuntimeError(f'a callback bug at n={self.n}')
-        if self.mode in ('finish', 'raise') and self.n >= 8000:
+        if self.mode in ('finish', 'raise', 'stop_raises') and self.n >= 8000:
             self.done = True
+
+    def destroy_node(self):
+        print('[busy] destroyed', flush=True)
+        super().destroy_node()
+
+
+def stop(node):
+    if node.mode == 'stop_raises':
+        raise RuntimeError('on_stop failed')
 
 
 def final(node, exit_s: float):
@@ -47,5 +56,5 @@ if __name__ == '__main__':
     mode = sys.argv[1] if len(sys.argv) > 1 else 'run'
     exit_s = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0
     sys.exit(run_node(lambda: Busy(mode), name='busy', config_errors=(ValueError,),
-                      finished=lambda node: getattr(node, 'done', False),
+                      finished=lambda node: getattr(node, 'done', False), on_stop=stop,
                       on_exit=lambda node: final(node, exit_s)))

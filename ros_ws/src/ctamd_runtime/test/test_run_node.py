@@ -108,3 +108,12 @@ def test_a_callback_exception_is_printed_counted_and_survived(env):
 def test_a_finished_node_exits_0(env):
     rc, out = finish(start('finish', env))
     assert rc == 0 and '[busy] final' in out, out
+
+
+def test_a_failing_on_stop_still_shuts_down_and_destroys_the_node(env):
+    """on_stop raising: the executor is still shut down (on_exit runs after it), the node destroyed;
+    the exit is 1 with the traceback."""
+    rc, out = finish(start('stop_raises', env))
+    assert rc == 1, out
+    assert 'RuntimeError: on_stop failed' in out and 'Traceback' in out, out
+    assert '[busy] final: published=' in out and '[busy] destroyed' in out, out
