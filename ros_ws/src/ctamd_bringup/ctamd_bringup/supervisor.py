@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ctamd_testing.process import NodeProcess, executable_path, ros_env
+from ctamd_testing.process import SIGINT_WAIT_S, NodeProcess, executable_path, ros_env
 
 from .suite import NodeSpec
 
@@ -94,7 +94,7 @@ class Supervisor:
                 return 'timeout'
             time.sleep(poll)
 
-    def stop_node(self, name: str, *, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0) -> int:
+    def stop_node(self, name: str, *, sigint_timeout: float = SIGINT_WAIT_S, sigterm_timeout: float = 5.0) -> int:
         """Stop one node: SIGINT, then SIGTERM, then SIGKILL; returns its exit code."""
         m = self.procs[name]
         rc = m.proc.stop(sigint_timeout, sigterm_timeout)

@@ -57,6 +57,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from .grace import GRACE_S
 from .network import require_isolation
 from .schema import ConfigError, Param, Schema
 
@@ -188,7 +189,6 @@ callback_errors = CallbackErrors()
 
 
 FORCED_EXIT = 130
-GRACE_S = 8.0          # > launch's SIGTERM (5 s after its SIGINT, itself up to 0.5 s late), < its SIGKILL
 
 
 def _say(text: str):

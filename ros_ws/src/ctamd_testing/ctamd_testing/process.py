@@ -24,6 +24,13 @@ import time
 from pathlib import Path
 
 
+from ctamd_runtime.grace import GRACE_S
+
+# SIGINT, then SIGTERM only this long after: run_node forces the exit on a signal after its grace
+# period, so a node's clean-up (a bag being closed) gets the whole grace and 10 s more first.
+SIGINT_WAIT_S = GRACE_S + 10.0
+
+
 def ros_env(domain_id: int | None = None, extra: dict | None = None) -> dict:
     """This process's environment with the network rule enforced (and ``domain_id``, if given)."""
     from ctamd_runtime.network import isolate
@@ -132,7 +139,8 @@ class NodeProcess:
     def wait(self, timeout: float | None = None) -> int:
         return self.proc.wait(timeout)
 
-    def stop(self, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0, kill_timeout: float = 5.0) -> int | None:
+    def stop(self, sigint_timeout: float = SIGINT_WAIT_S, sigterm_timeout: float = 5.0,
+             kill_timeout: float = 5.0) -> int | None:
         """SIGINT, then SIGTERM, then SIGKILL — each to this process's PID only; returns its exit code."""
         p = self.proc
         if p is None:

@@ -70,3 +70,24 @@ def test_append_keeps_the_earlier_log(tmp_path):
         p, _ = child(tmp_path, f'print("run {n}")', append=True)
         p.start().wait(30)
     assert p.log() == 'run 1\nrun 2\n'
+
+
+def test_sigterm_comes_only_after_run_nodes_grace_period(tmp_path):
+    """A node still cleaning up after SIGINT gets run_node's whole grace period (GRACE_S) before the
+    SIGTERM that would force its exit (it came at 10 s, past the 8 s grace, cutting the clean-up short)."""
+    from ctamd_runtime.grace import GRACE_S
+    p, _notes = child(tmp_path, '''
+        import signal, sys, time
+        t = {}
+        signal.signal(signal.SIGINT, lambda *a: t.setdefault('int', time.monotonic()))
+        signal.signal(signal.SIGTERM, lambda *a: (print(f'[child] SIGTERM {time.monotonic() - t["int"]:.1f} s '
+                                                        'after SIGINT', flush=True), sys.exit(0)))
+        print('[child] up', flush=True)
+        while True:
+            time.sleep(0.05)
+    ''')
+    p.start()
+    p.wait_for_log(r'\[child\] up', 30.0)
+    assert p.stop() == 0, p.log()
+    after = float(p.log().split('SIGTERM ')[1].split(' s')[0])
+    assert after >= GRACE_S + 5.0, p.log()
