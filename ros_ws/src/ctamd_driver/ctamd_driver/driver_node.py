@@ -1,11 +1,12 @@
-"""The driver node: DriverCore, LockStepClient and PlanClient wired to ROS (``ros2 run ctamd_driver driver_node``).
+"""The driver node: DriverCore, LockStepClient and PlanClient wired to ROS (``ros2 run ctamd_driver driver``).
 
 Subscribes  engine/command (EngineCommand), engine/state (EngineState), actuator/state (ActuatorState)
 Publishes   actuator/command (ActuatorCommand: the lock-step answer, sent from the state callback,
             never waiting on the planner), controller_state (every `controller_state_decimation`
             steps), valve_events (ValveEvent, one per transition), /diagnostics
-Services    reset_faults (std_srvs/Trigger), enable (std_srvs/SetBool)
-Client      plan_trajectory (PlanTrajectory), call_async from a wall-clock timer (PlanClient decides);
+Services    ~/reset_faults (std_srvs/Trigger), ~/enable (std_srvs/SetBool): /driver/...
+Client      planner/plan_trajectory (PlanTrajectory; relative, so /planner/plan_trajectory at the root
+            and it follows a namespace or remap), call_async from a wall-clock timer (PlanClient decides);
             an answer is checked (size cap, validation, resampling) on a worker thread, and the checked
             plan stored from the next plan tick, so a big answer never holds the lock-step callback
 
@@ -30,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
                                   ValveEvent)
 from ctamd_interfaces.srv import PlanTrajectory
-from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, LOCKSTEP_QOS, declare_schema, run_node
 
 from . import convert
 from .config import DriverConfig
@@ -39,10 +40,8 @@ from .lockstep import Action, LockStepClient, LoopTimer
 from .parameters import SCHEMA, suite_of
 from .plan_client import CheckedAnswer, PlanClient
 
-# One command is in flight at a time, but a recorder may lag: a reliable
-# writer drops what its history no longer holds, so keep 2000 steps.
-LOCKSTEP_QOS, EVENTS_QOS = (QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                                         depth=d, durability=DurabilityPolicy.VOLATILE) for d in (2000, 200))
+EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
+                        durability=DurabilityPolicy.VOLATILE)
 NO_ENGINE = EngineInput(0.0, 0.0, 0, None)
 
 
@@ -72,9 +71,9 @@ class DriverNode(Node):
         self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
         self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
-        self.create_service(Trigger, 'reset_faults', self._on_reset)
-        self.create_service(SetBool, 'enable', self._on_enable)
-        self.planner = self.create_client(PlanTrajectory, 'plan_trajectory')
+        self.create_service(Trigger, '~/reset_faults', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.planner = self.create_client(PlanTrajectory, 'planner/plan_trajectory')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(g['plan_request_period'], self._plan_tick, clock=steady)
         self.create_timer(g['stale_check_period'], self._stale_tick, clock=steady)
@@ -186,8 +185,15 @@ class DriverNode(Node):
         except Exception as e:  # noqa: BLE001 - a failed call must never take the node down
             self.plans.failed(r, e, time.monotonic())
             return
-        answer = convert.plan_answer(resp, r)
-        self._checker.submit(self._check, r, answer)
+        try:
+            answer = convert.plan_answer(resp, r)
+        except Exception as e:  # noqa: BLE001 - a malformed answer is a failed request, never one in flight for ever
+            self.plans.failed(r, e, time.monotonic())
+            return
+        try:
+            self._checker.submit(self._check, r, answer)
+        except RuntimeError:     # stopping: the pool is shut down
+            pass
 
     def _check(self, r, answer):          # on the worker thread
         try:
@@ -209,16 +215,22 @@ class DriverNode(Node):
                                                   self.plans.planner_available, self.stats))
 
 
+def _on_stop(node: DriverNode):
+    # no new plan checks; one running finishes on its own (it only reads the answer)
+    node._checker.shutdown(wait=False, cancel_futures=True)
+
+
 def _final_counters(node: DriverNode):
     if node.core is not None:           # the summaries of throttled lines still pending
         node.core.flush_log()
         node._drain_log()
     # the last /diagnostics may be up to a period old
-    print('[driver_node] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
+    print('[driver] final: ' + ' '.join(f'{k}={v}' for k, v in node.stats.items()), flush=True)
 
 
 def main(args=None):
-    return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_exit=_final_counters)
+    return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_stop=_on_stop,
+                    on_exit=_final_counters)
 
 
 if __name__ == '__main__':

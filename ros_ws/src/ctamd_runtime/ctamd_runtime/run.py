@@ -54,9 +54,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from .grace import GRACE_S
 from .network import require_isolation
 from .schema import ConfigError, Param, Schema
 
@@ -64,6 +65,12 @@ from .schema import ConfigError, Param, Schema
 # latched, so a node that starts late still gets the speed (a volatile subscriber would not)
 ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# actuator/state, actuator/command, engine/state, controller_state and /clock, for the sim and the driver
+# alike: reliable and volatile (a late joiner must not get stale steps).  Lock-step needs one message in
+# flight, but a recorder may lag: a reliable writer drops what its history no longer holds, so keep 2000
+# steps (0.1 s simulated, seconds of wall time) for a slow reader to catch up.
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)
@@ -182,7 +189,6 @@ callback_errors = CallbackErrors()
 
 
 FORCED_EXIT = 130
-GRACE_S = 8.0          # > launch's SIGTERM (5 s after its SIGINT, itself up to 0.5 s late), < its SIGKILL
 
 
 def _say(text: str):
@@ -242,6 +248,22 @@ def critical(what: str):
             stop.force(f'{what} done')
 
 
+def _cleanup(steps):
+    """Run each (function, argument) of ``steps`` (None: skipped); re-raise the first exception at the end."""
+    first = None
+    for step in steps:
+        if step is None:
+            continue
+        try:
+            step[0](step[1])
+        except BaseException as e:     # noqa: BLE001 - the later steps must still run
+            if first is not None:
+                traceback.print_exception(e)
+            first = first or e
+    if first is not None:
+        raise first
+
+
 def run_node(make_node: Callable[[], object], *, name: str, args=None,
              make_executor: Callable[[object], Executor] | None = None,
              config_errors: tuple[type[BaseException], ...] = (),
@@ -282,14 +304,11 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
         pass                      # someone shut the context down: a requested stop
     finally:
         try:
-            if node is not None and on_stop is not None:
-                on_stop(node)
-            if executor is not None:
-                executor.shutdown(timeout_sec=2.0)
-            if node is not None:
-                if on_exit is not None:
-                    on_exit(node)
-                node.destroy_node()
+            # every clean-up step runs even if an earlier one raised; the first error is re-raised after
+            _cleanup([(on_stop, node) if node is not None and on_stop is not None else None,
+                      (lambda ex: ex.shutdown(timeout_sec=2.0), executor) if executor is not None else None,
+                      (on_exit, node) if node is not None and on_exit is not None else None,
+                      (lambda n: n.destroy_node(), node) if node is not None else None])
         finally:
             rclpy.try_shutdown()
             _stop = None

@@ -1,4 +1,4 @@
-"""sim_node: the ROS 2 wiring of :class:`ctamd_sim.EngineSim`.
+"""The sim node (``ros2 run ctamd_sim sim``, node name ``sim``): the ROS 2 wiring of :class:`ctamd_sim.EngineSim`.
 
 The lock-step protocol is :class:`ctamd_sim.lockstep.LockStepServer`, the messages
 are built by :mod:`ctamd_sim.convert`; this node declares the parameters, creates
@@ -27,7 +27,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ctamd_model import ParameterError, SuiteParams
-from ctamd_runtime.run import ENGINE_COMMAND_QOS, declare_schema, run_node, watch_schema
+from ctamd_runtime.run import ENGINE_COMMAND_QOS, LOCKSTEP_QOS, declare_schema, run_node, watch_schema
 from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
@@ -36,11 +36,6 @@ from .engine_sim import EngineSim, load_suite
 from .lockstep import SERVER_PARAMS, LockStepServer, Outputs
 from .parameters import LIVE_ATTRIBUTES, NODE, SCHEMA
 
-# Lock-step needs only one message in flight, but a recorder may lag: a
-# reliable writer drops what its history no longer holds, so keep 2000 steps
-# (0.1 s simulated, seconds of wall time) for a slow reader to catch up.
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
 
@@ -61,7 +56,7 @@ def watch_parameters(node):
 
 class SimNode(Node):
     def __init__(self, **kwargs):
-        super().__init__('sim_node', **kwargs)
+        super().__init__('sim', **kwargs)
         # The sim *is* the clock: with use_sim_time (e.g. from a shared /** section) rclpy would
         # subscribe this node to its own /clock at the step rate.  Its timers are steady anyway.
         if self.get_parameter('use_sim_time').value:
@@ -85,7 +80,7 @@ class SimNode(Node):
         watch_parameters(self)
         self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
-        self.create_service(SetFault, 'set_fault', self._on_set_fault)
+        self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.server.timer_period, self.server.on_timer, clock=steady)
@@ -123,7 +118,7 @@ class SimNode(Node):
 
 
 def _lean_requested(argv) -> bool:
-    """parameter_services:=false on the command line, or in a --params-file (sim_node, sim or /**
+    """parameter_services:=false on the command line, or in a --params-file (sim or /**
     section).  Read before the node exists: rclpy starts the parameter services in the Node constructor."""
     argv = list(argv or [])
     if any(a.replace(' ', '').lower() == 'parameter_services:=false' for a in argv):
@@ -137,14 +132,14 @@ def _lean_requested(argv) -> bool:
             except (OSError, ValueError, yaml.YAMLError):
                 return False      # rclpy reports an unreadable params file itself
             if any(((doc.get(sect) or {}).get('ros__parameters') or {}).get('parameter_services') is False
-                   for sect in ('/**', 'sim_node', '/sim_node', 'sim', '/sim')):
+                   for sect in ('/**', 'sim', '/sim')):
                 return True
     return False
 
 
 def _final_counters(node: SimNode):
     # the last /diagnostics may be up to a period old
-    print(f'[sim_node] final: {node.server.summary()}', flush=True)
+    print(f'[sim] final: {node.server.summary()}', flush=True)
 
 
 def main(args=None):

@@ -24,6 +24,13 @@ import time
 from pathlib import Path
 
 
+from ctamd_runtime.grace import GRACE_S
+
+# SIGINT, then SIGTERM only this long after: run_node forces the exit on a signal after its grace
+# period, so a node's clean-up (a bag being closed) gets the whole grace and 10 s more first.
+SIGINT_WAIT_S = GRACE_S + 10.0
+
+
 def ros_env(domain_id: int | None = None, extra: dict | None = None) -> dict:
     """This process's environment with the network rule enforced (and ``domain_id``, if given)."""
     from ctamd_runtime.network import isolate
@@ -49,12 +56,22 @@ def executable_path(package: str, executable: str) -> Path:
     return path
 
 
+def entry_module(package: str, executable: str) -> str | None:
+    """The module of console script ``executable`` of ``package`` (``sim`` → ``ctamd_sim.sim_node``), or None."""
+    from importlib.metadata import entry_points
+    for ep in entry_points(group='console_scripts', name=executable):
+        if ep.module.split('.')[0] == package:
+            return ep.module
+    return None
+
+
 def find_executable(package: str, executable: str, module: str | None = None) -> Path | None:
     """:func:`executable_path`, or None when it is not installed or its module
-    (default <package>.<executable>) does not import (a declared-but-unwritten node)."""
+    (default: its console script's) does not import (a declared-but-unwritten node)."""
     try:
         path = executable_path(package, executable)
-        if importlib.util.find_spec(module or f'{package}.{executable}') is None:
+        module = module or entry_module(package, executable)
+        if module is None or importlib.util.find_spec(module) is None:
             return None
     except (FileNotFoundError, ImportError):
         return None
@@ -62,10 +79,11 @@ def find_executable(package: str, executable: str, module: str | None = None) ->
 
 
 def node_command(package: str, executable: str, module: str | None = None) -> list[str]:
-    """The installed executable if built, else ``python -m module``."""
+    """The installed executable if built, else ``python -m module`` (default: its console script's module)."""
     try:
         return [str(executable_path(package, executable))]
     except FileNotFoundError:
+        module = module or entry_module(package, executable)
         if module is None:
             raise
     return [sys.executable, '-m', module]
@@ -121,7 +139,8 @@ class NodeProcess:
     def wait(self, timeout: float | None = None) -> int:
         return self.proc.wait(timeout)
 
-    def stop(self, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0, kill_timeout: float = 5.0) -> int | None:
+    def stop(self, sigint_timeout: float = SIGINT_WAIT_S, sigterm_timeout: float = 5.0,
+             kill_timeout: float = 5.0) -> int | None:
         """SIGINT, then SIGTERM, then SIGKILL — each to this process's PID only; returns its exit code."""
         p = self.proc
         if p is None:
