@@ -155,6 +155,7 @@ class Profile:
     hump_velocity: float       # m/s over the far hump
     stalled: bool              # ω² ≤ 0 somewhere after the start
     violations: dict = field(default_factory=dict)   # name → normalised excess (≤ 0 is satisfied)
+    peak_voltage: float = float('nan')   # V, max |V| of the one-sided node voltages (what the bus must give)
 
     # An L1-penalised optimum sits ON its binding constraint: a relative excess of
     # this size is rounding (the time limits are already the margined ones).
@@ -241,11 +242,13 @@ class PhaseGrid:
         self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
 
     # -- external torque ---------------------------------------------------
-    def ext_torque(self, t):
+    def ext_torque(self, t, exp=np.exp):
+        """The gas torque at times t (exp: casadi's for the collocation's symbols)."""
         p = self.prob
         if p.gas_force_peak <= 0:
             return np.zeros_like(self.theta)
-        return -p.gas_force_peak * np.exp(-np.asarray(t) / p.gas_force_decay) * self.a.r
+        t = np.asarray(t) if exp is np.exp else t
+        return -p.gas_force_peak * exp(-t / p.gas_force_decay) * self.a.r
 
     def cumwork(self, torque):
         """∫ torque dθ from the start, trapezoid on the grid (signed path)."""
@@ -311,12 +314,13 @@ class PhaseGrid:
         stalled = bool(np.any(om2[1:] <= 0.0)) or not np.isfinite(t[-1])
         slope = np.diff(current) / self.dth             # piecewise-linear current between nodes
         if didtheta is None:
-            didtheta = np.gradient(current, self.theta)
+            didtheta = self.node_slope(slope)
         thdot = self.d * omega
         base, v_r, v_l = self.voltages(current, thdot, slope)
         volt = base + a.L * didtheta * thdot
         vmax = max(float(np.max(v_r)), float(np.max(v_l)))
         vmin = min(float(np.min(v_r)), float(np.min(v_l)))
+        v_peak = max(vmax, -vmin)                       # the one-sided voltages: a kink cannot hide
         loss = float(np.sum(ohmic_increment(a.R, dt, current[:-1], current[1:]))) if not stalled else float('inf')
         t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
         dur = float(t[-1])
@@ -337,7 +341,17 @@ class PhaseGrid:
         if self.prob.suite.drive.unipolar:
             viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
         return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
-                       v_land, v_far, stalled, viol)
+                       v_land, v_far, stalled, viol, v_peak)
+
+    @staticmethod
+    def node_slope(slope):
+        """dI/dθ at the nodes of the piecewise-linear current: the mean of its two one-sided
+        slopes (one-sided at the ends).  Not a central difference of the node values, which
+        on a non-uniform grid weights the neighbours by distance and flattens a kink."""
+        s = np.empty(slope.size + 1)
+        s[0], s[-1] = slope[0], slope[-1]
+        s[1:-1] = 0.5 * (slope[:-1] + slope[1:])
+        return s
 
     def voltages(self, current, thdot, slope):
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the

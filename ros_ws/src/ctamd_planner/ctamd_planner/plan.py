@@ -2,8 +2,21 @@
 
 Sampling a phase-plane solution in time is exact to the model's own
 discretisation: between two nodes ω² is linear in θ, i.e. the acceleration is
-constant, so θ(t) = θ_i + θ̇_i·τ + ½·α_i·τ².  Current and voltage are
-interpolated in time, the acceleration is the model's (ctamd_model.equations).
+constant, so θ(t) = θ_i + θ̇_i·τ + ½·α_i·τ².  The current is the plan's
+piecewise-linear current in θ, read at θ(t); the acceleration is the model's
+(ctamd_model.equations).
+
+The voltage samples are what the plant needs: the driver applies sample k over
+the control step [t_k, t_k + dt] (zero-order hold) and the plant integrates
+L·dI/dt = V − R·I − k_f·θ̇ over it, so sample k is the coil equation
+(ctamd_model.equations.coil_voltage) averaged over that step — Simpson's rule
+for R·I + k_f·θ̇ along the planned path, and L·ΔI/dt for the inductive part,
+exactly the current change the plan makes in that step.  A smoothed node
+voltage interpolated in time does not: it under-drives every fast current
+change (a plan replayed open loop landed 6 % late, docs/planner-research.md).
+The plan's peak voltage is the larger of that of the samples and the grid's
+one-sided node voltages (PhaseGrid.voltages), the voltage the bus must give.
+
 The metrics are ctamd_model's transition_metrics: the suite's 5–95 % rule and
 supply energy per topology.
 """
@@ -34,6 +47,7 @@ class Plan:
     reference_gap: float = float('nan')
     extra: dict = field(default_factory=dict)
     ext_torque: np.ndarray | None = None     # N·m along +θ at the nodes (gas), None = none
+    peak_voltage: float = float('nan')       # V, the one-sided node voltages' peak (Profile.peak_voltage)
 
     # -- metrics -------------------------------------------------------------
     def transition(self) -> TransitionMetrics:
@@ -54,7 +68,8 @@ class Plan:
             'duration': float(m.duration),
             'landing_velocity': float(m.landing_velocity),
             'peak_current': float(m.peak_current),
-            'peak_voltage': float(m.peak_voltage),
+            'peak_voltage': float(max(m.peak_voltage, self.peak_voltage)) if np.isfinite(self.peak_voltage)
+            else float(m.peak_voltage),
             'current_sign': sign,
             'switches_needed': 4 if sign == 2 else SWITCH_COUNT['single_switch'],
             'evaluations': int(self.evaluations),
@@ -71,18 +86,42 @@ class Plan:
         ts = np.arange(n) * dt
         if ts[-1] < self.t[-1] - 1e-12:
             ts = np.append(ts, self.t[-1])
+        th, om, cur = self.state_at(ts)
+        a = self.problem.suite.actuator
+        ext = 0.0 if self.ext_torque is None else np.interp(ts, self.t, self.ext_torque)
+        al = _acceleration(a, th, om, cur, ext)
+        return {'time': ts, 'theta_m': th, 'omega_m': om, 'alpha_m': al, 'lift': lift(a, th),
+                'current': cur, 'voltage': self.held_voltage(ts, dt), 'sample_period': dt}
+
+    def state_at(self, ts):
+        """(θm, θ̇m, I) at times ts: constant acceleration between nodes, I piecewise linear in θ."""
+        ts = np.asarray(ts, dtype=float)
         i = np.clip(np.searchsorted(self.t, ts, side='right') - 1, 0, self.t.size - 2)
         tau = ts - self.t[i]
         acc = (self.omega[i + 1] - self.omega[i]) / np.maximum(self.t[i + 1] - self.t[i], 1e-300)
         th = self.theta[i] + self.omega[i] * tau + 0.5 * acc * tau ** 2
         om = self.omega[i] + acc * tau
-        cur = np.interp(ts, self.t, self.current)
-        volt = np.interp(ts, self.t, self.voltage)
+        if self.method == 'baseline' or self.theta.size < 2:
+            cur = np.interp(ts, self.t, self.current)       # the baseline is a trajectory in time
+        else:
+            d = 1.0 if self.theta[-1] >= self.theta[0] else -1.0
+            cur = np.interp(d * th, d * self.theta, self.current)
+        return th, om, cur
+
+    def held_voltage(self, ts, dt):
+        """The voltage to hold over [ts, ts + dt] (to the landing at most) so the coil follows the
+        plan: the coil equation averaged over the step (see the module docstring)."""
         a = self.problem.suite.actuator
-        ext = 0.0 if self.ext_torque is None else np.interp(ts, self.t, self.ext_torque)
-        al = _acceleration(a, th, om, cur, ext)
-        return {'time': ts, 'theta_m': th, 'omega_m': om, 'alpha_m': al, 'lift': lift(a, th),
-                'current': cur, 'voltage': volt, 'sample_period': dt}
+        P = eq.pack(a)
+        t1 = np.minimum(ts + dt, self.t[-1])
+        last = t1 <= ts          # the landing sample: hold the voltage of the step that ends there
+        t0 = np.where(last, np.maximum(ts - dt, 0.0), ts)
+        t1 = np.where(last, ts, t1)
+        h = np.maximum(t1 - t0, 1e-300)
+        parts = [self.state_at(x) for x in (t0, 0.5 * (t0 + t1), t1)]
+        base = [eq.coil_voltage(torque_factor(a, th), om, cur, 0.0, P) for th, om, cur in parts]
+        v_ind = a.L * (parts[2][2] - parts[0][2]) / h
+        return (base[0] + 4.0 * base[1] + base[2]) / 6.0 + v_ind
 
 
 def _acceleration(a, theta, omega, current, ext):
@@ -91,8 +130,24 @@ def _acceleration(a, theta, omega, current, ext):
                            eq.pack(a))
 
 
-def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, **kw) -> Plan:
+REFINE = 16     # the served plan's grid: each phase-plane interval split this many times
+
+
+def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, refine: int = REFINE, **kw) -> Plan:
+    """The plan of a solution: its piecewise-linear current evaluated on a grid ``refine`` times finer.
+
+    The optimiser's grid (~500 nodes) takes ω² linear in θ over each interval; the
+    plant integrates the true torques, and the unstable swing between the humps
+    amplifies the difference: a 480-node plan replayed open loop at 3000 rpm landed
+    0.8 ms early at 0.196 m/s instead of 0.148.  Re-evaluated 16× finer (a few ms) the
+    same current's plan lands where the plant does; its metrics are the fine ones."""
+    if refine > 1 and not prof.stalled:
+        fine = PhaseGrid(grid.prob.replace(n_grid=grid.prob.n_grid * int(refine)))
+        cur = np.interp(grid.d * fine.theta, grid.d * grid.theta, prof.current)
+        fp = fine.evaluate(cur)
+        if not fp.stalled:
+            grid, prof = fine, fp
     om = grid.d * prof.omega
     alpha = _acceleration(grid.a, prof.theta, om, prof.current, prof.ext_torque)
     return Plan(method, grid.prob, prof.t.copy(), prof.theta.copy(), om, alpha, prof.current.copy(),
-                prof.voltage.copy(), ext_torque=prof.ext_torque.copy(), **kw)
+                prof.voltage.copy(), ext_torque=prof.ext_torque.copy(), peak_voltage=prof.peak_voltage, **kw)

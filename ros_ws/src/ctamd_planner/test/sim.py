@@ -22,3 +22,33 @@ def simulate_voltage(a, t_plan, v_plan, theta0, i0, t_end, opening=True, ext=Non
     sol = solve_ivp(rhs, (0.0, t_end), [theta0, 0.0, i0], method='RK45', rtol=1e-10, atol=1e-12,
                     max_step=2e-6, dense_output=True)
     return sol
+
+
+def replay_in_plant(a, samples, opening=True, substeps=4, extra_steps=400):
+    """A plan's voltage samples replayed open loop in the sim's plant (ctamd_sim.Plant, RK4,
+    each sample held over its control step as the sim holds the driver's command).
+
+    Starts latched on the start contact with the plan's first current.  Returns (impact time,
+    impact valve speed in m/s, times and lifts at every sub-step) at the first contact reached."""
+    from ctamd_sim.plant import SEAT, STOP, Plant
+    from ctamd_model import lift
+
+    dt = float(samples['sample_period'])
+    v = np.asarray(samples['voltage'], dtype=float)
+    plant = Plant(a, 1)
+    plant.set_state(a.theta_m_seat if opening else a.theta_m_stop, 0.0, float(samples['current'][0]),
+                    latched=SEAT if opening else STOP)
+    h = dt / substeps
+    ts, lifts = [0.0], [float(lift(a, plant.th[0]))]
+    far = STOP if opening else SEAT
+    for k in range(v.size + extra_steps):
+        V = np.array([v[min(k, v.size - 1)]])
+        for j in range(substeps):
+            t = k * dt + j * h
+            plant.substep(t, h, V, np.zeros(1))
+            ts.append(t + h)
+            lifts.append(float(lift(a, plant.th[0])))
+            for tc, _i, side, om in plant.impacts:
+                if side == far:
+                    return tc, abs(a.r * om), np.array(ts), np.array(lifts)
+    raise AssertionError('the replayed valve never reached the far contact')
