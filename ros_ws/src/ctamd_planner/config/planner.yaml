@@ -12,7 +12,7 @@ planner:
     # model.*: 20 optional keys, unset by default (listed in the README table)
     speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]  # engine speeds solved ahead (both directions) and kept in the cache [rpm] (1.0 … 100000.0)
     cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
-    method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'baseline')
+    method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'collocation', 'baseline')
     sample_rate_hz: 20000.0                 # default trajectory sample rate (0 = control_rate_hz) [Hz] (0.0 … 1000000.0)
     hump_velocity: 0.12                     # planned valve speed over the far cogging hump [m/s] (0.01 … 0.29)
     time_margin: 0.002                      # plans meet (1 − margin)·the time limits, so the tracked valve keeps slack (the driver's measured timing error is below 0.1 %) (0.0 … 0.19)
@@ -22,6 +22,7 @@ planner:
     max_speed_rpm: 20000.0                  # highest engine speed accepted (above: INVALID_REQUEST) [rpm] (1.0 … 100000.0)
     confirm_with_reference: true            # confirm a Nelder–Mead failure with the reference optimum before answering INFEASIBLE
     fallback_to_reference: true             # serve the reference plan when Nelder–Mead fails but the reference succeeds
+    yardstick: true                         # solve the collocation reference of each newly solved problem (once, cached), so every served plan carries its reference_gap
     reference_time_limit: 60.0              # wall time limit of one reference solve [s] (0.1 … 3600.0)
     solve_time_limit: 600.0                 # wall time limit of one Nelder–Mead solve [s] (0.1 … 36000.0)
     request_timeout: 300.0                  # longest a request waits for its solve (then SOLVER_FAILED; the solve goes on) [s] (0.1 … 36000.0)

@@ -40,7 +40,7 @@ import numpy as np
 from .phase_plane import Problem
 
 SCHEMA = 1
-_CORE_SOURCES = ('phase_plane.py', 'optimiser.py', 'reference.py', 'baseline.py')
+_CORE_SOURCES = ('phase_plane.py', 'optimiser.py', 'reference.py', 'baseline.py', 'collocation.py')
 _version = None
 
 

@@ -21,6 +21,7 @@ class ServiceConfig:
     confirm_with_reference: bool = True  # confirm a Nelder–Mead failure with the reference before INFEASIBLE
     fallback_to_reference: bool = True   # serve the reference plan when Nelder–Mead fails but it succeeds
     reference_time_limit: float = 60.0   # s, per reference solve
+    yardstick: bool = True               # solve the collocation reference after each new plan: plans carry their gap
     solve_time_limit: float = 600.0      # s, per Nelder–Mead solve
 
     def __post_init__(self):

@@ -52,6 +52,8 @@ SCHEMA = Schema('planner', (
           'answering INFEASIBLE'),
     Param('fallback_to_reference', True, 'serve the reference plan when Nelder–Mead fails but the reference '
           'succeeds'),
+    Param('yardstick', True, 'solve the collocation reference of each newly solved problem (once, cached), so '
+          'every served plan carries its reference_gap'),
     Param('reference_time_limit', 60.0, 'wall time limit of one reference solve', unit='s', lo=0.1, hi=3600.0),
     Param('solve_time_limit', 600.0, 'wall time limit of one Nelder–Mead solve', unit='s', lo=0.1, hi=36000.0),
     Param('request_timeout', 300.0, 'longest a request waits for its solve (then SOLVER_FAILED; the solve '
@@ -77,7 +79,8 @@ def service_config(cfg: dict) -> ServiceConfig:
                          max_evaluations=cfg['max_evaluations'], min_speed_rpm=cfg['min_speed_rpm'],
                          max_speed_rpm=cfg['max_speed_rpm'], confirm_with_reference=cfg['confirm_with_reference'],
                          fallback_to_reference=cfg['fallback_to_reference'],
-                         reference_time_limit=cfg['reference_time_limit'], solve_time_limit=cfg['solve_time_limit'])
+                         reference_time_limit=cfg['reference_time_limit'], solve_time_limit=cfg['solve_time_limit'],
+                         yardstick=cfg['yardstick'])
 
 
 def front_end_config(cfg: dict) -> FrontEndConfig:

@@ -307,7 +307,58 @@ class PhaseGrid:
                 ext = new
                 break
             ext = new
+        else:
+            if self.prob.gas_force_peak > 0:
+                # the vectorised fixed point did not converge (a slow breakaway near the seat,
+                # where its gain exceeds 1, or a stall it cannot leave): march it node by node
+                ext = self.march_gas(current)
+                om2, omega, t, dt = self.motion(current, ext)
         return self.finish(current, didtheta, om2, omega, t, dt, ext)
+
+    def march_gas(self, current):
+        """The gas torque on the grid solved node by node along the path (causal, unique).
+
+        At node k+1 the time τ solves τ = t_k + 2|Δθ|/(ω_k + ω(τ)), where ω(τ) comes from the
+        energy balance with the gas torque at τ; the gas decays with τ, so ω grows with it and
+        the residual is increasing: one root, bracketed by the speeds with the gas of t_k and
+        with none (brentq).  A node no time makes reachable is a stall (the gas stays ∞-decayed
+        beyond, as in the vectorised pass)."""
+        from scipy.optimize import brentq
+        p = self.prob
+        n = self.theta.size
+        base = (2.0 / self.a.J_eq) * (self.U[0] - self.U + self.cumwork(self.kf * current))
+        c = 1.0 / self.a.J_eq
+        ext = np.zeros(n)
+        ext[0] = float(self.ext_torque(np.zeros(1))[0]) if n else 0.0
+        gas = lambda tau: -p.gas_force_peak * math.exp(-tau / p.gas_force_decay) * self.a.r   # noqa: E731
+        wg, tk, om_k = 0.0, 0.0, 0.0
+        for k in range(n - 1):
+            h = 0.5 * self.dth[k]
+            ds = 2.0 * abs(self.dth[k])
+
+            def omega_at(tau):
+                return math.sqrt(max(base[k + 1] + 2.0 * c * (wg + h * (ext[k] + gas(tau))), 0.0))
+
+            def resid(tau):
+                den = om_k + omega_at(tau)
+                return tau - tk - (ds / den if den > 0 else 1e300)
+
+            hi_om = omega_at(math.inf)
+            if om_k + hi_om <= 0:
+                return ext            # stalled: nothing past here is reached (zero gas, t = ∞)
+            lo = tk + ds / (om_k + hi_om)
+            den = om_k + omega_at(tk)
+            hi = tk + ds / den if den > 0 else lo
+            step = max(hi - lo, ds / (om_k + hi_om))
+            while resid(hi) < 0:
+                hi += step
+                step *= 2.0
+            tau = brentq(resid, lo, hi, xtol=1e-16, rtol=1e-15) if resid(lo) < 0 else lo
+            om_k = omega_at(tau)
+            ext[k + 1] = gas(tau)
+            wg += h * (ext[k] + ext[k + 1])
+            tk = tau
+        return ext
 
     def finish(self, current, didtheta, om2, omega, t, dt, ext) -> Profile:
         a = self.a

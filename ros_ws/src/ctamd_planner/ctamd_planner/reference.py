@@ -12,6 +12,13 @@ and time on the path: its sensitivity enters the gradients through a forward
 recursion along the path (``_gas_sensitivity``); treating the gas as frozen
 made SLSQP fail on every gas problem.
 
+It solves a SUBSET of the planning problem: the current is pinned to zero from
+the far hump on and the hump is crossed at exactly ``hump_velocity`` (an
+equality), where the problem allows any crossing ≥ it and current up to the
+contact.  Its optimum is feasible for the problem but may lie above the
+problem's optimum; the yardstick is the collocation reference (collocation.py),
+which solves the whole problem.
+
 The problem is non-convex: from a naive start SLSQP finds poorer local
 minima (we saw 0.70 J at 6000 rpm against 0.51 J).  So the reference is run
 from several starts — the Nelder–Mead solution projected on the nodes, and a
@@ -157,9 +164,11 @@ class _Transcription:
         g = self.g
         self.prof(x)
         ref = g.omega_far ** 2
-        s595 = 1.0 if g.d > 0 else -1.0
+        # g595 is the gradient of t[max(i5, i95)] − t[min(i5, i95)], which is the positive
+        # 5–95 % time in both directions: no direction sign (a −1 for closing had SLSQP
+        # push the binding 5–95 % time the wrong way; it never converged at 4000–6000 rpm)
         return np.vstack([
-            -s595 * self.g595[None] / g.t595_lim, -self.gtot[None] / g.total_lim,
+            -self.g595[None] / g.t595_lim, -self.gtot[None] / g.total_lim,
             self.gom2[1:g.i_far + 1] / ref,
             -self.gvr / g.vbus, self.gvr / g.vbus, -self.gvl / g.vbus, self.gvl / g.vbus])
 

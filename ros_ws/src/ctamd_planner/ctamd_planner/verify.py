@@ -19,6 +19,7 @@ from .cache import Entry, PlanCache
 from .errors import SolverFailed
 from .phase_plane import PhaseGrid, Problem
 from .plan import Plan, plan_from_profile
+from .yardstick import Yardstick
 
 SAMPLED = ('time', 'theta_m', 'omega_m', 'alpha_m', 'lift', 'current', 'voltage')
 
@@ -57,10 +58,8 @@ class Verifier:
                      f'({prof.worst()[0]}): solving again')
             return None
         plan = plan_from_profile(method, g, prof, evaluations=e.evaluations, wall_time=e.wall_time)
-        if method == 'nelder_mead':
-            ref = self.cache.get(prob, 'reference')
-            if ref is not None and ref.status == 'ok' and ref.loss > 0:
-                plan.reference_gap = float(prof.loss / ref.loss - 1.0)
+        # the gap to the yardstick (the collocation optimum of this problem), when it is stored
+        plan.reference_gap = 0.0 if method == 'collocation' else Yardstick(self.cache).gap(prob, prof.loss, solve=False)
         with self._lock:
             if len(self._plans) > self.MEMO:
                 self._plans.clear()

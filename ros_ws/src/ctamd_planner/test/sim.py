@@ -5,14 +5,22 @@ from scipy.integrate import solve_ivp
 from ctamd_model import state_derivative
 
 
-def simulate_voltage(a, t_plan, v_plan, theta0, i0, t_end, opening=True, ext=None):
+def simulate_voltage(a, t_plan, v_plan, theta0, i0, t_end, opening=True, ext=None, held=False):
     """RK45 at rtol 1e-10 from rest on the start contact with the plan's initial
-    current; the start contact holds the valve while the net torque pushes into it."""
+    current; the start contact holds the valve while the net torque pushes into it.
+    held: each voltage sample is held until the next (served samples, as the driver
+    applies them); else the voltage is linear between the points (a plan's nodes)."""
     d = 1.0 if opening else -1.0
+    t_plan, v_plan = np.asarray(t_plan, dtype=float), np.asarray(v_plan, dtype=float)
+
+    def volt(t):
+        if held:
+            return v_plan[min(max(int(np.searchsorted(t_plan, t, side='right')) - 1, 0), v_plan.size - 1)]
+        return np.interp(t, t_plan, v_plan)
 
     def rhs(t, y):
         th, om, cur = y
-        v = np.interp(t, t_plan, v_plan)
+        v = volt(t)
         tq = 0.0 if ext is None else ext(t)
         dth, alpha, didt = state_derivative(a, th, om, cur, v, tq)
         if d * (th - theta0) <= 0 and d * om <= 0 and d * alpha < 0:

@@ -14,11 +14,11 @@ SCHEMA = parameters.SCHEMA
 
 def test_every_own_parameter_is_read_only_and_numbers_have_ranges():
     own = [p for p in SCHEMA if p.name not in SHARED]
-    assert len(own) == 19 and not SCHEMA.live
+    assert len(own) == 20 and not SCHEMA.live
     for p in own:
         if p.scalar_type in (int, float):
             assert p.lo is not None and p.hi is not None, p.name
-    assert SCHEMA['method'].choices == METHODS == ('nelder_mead', 'reference', 'baseline')
+    assert SCHEMA['method'].choices == METHODS == ('nelder_mead', 'reference', 'collocation', 'baseline')
 
 
 def test_defaults_are_the_service_defaults():
@@ -37,7 +37,7 @@ def test_a_zero_sample_rate_means_the_control_rate():
 
 
 @pytest.mark.parametrize('user, text', [
-    ({'method': 'simplex'}, "planner config method: must be one of ('nelder_mead', 'reference', 'baseline')"),
+    ({'method': 'simplex'}, "planner config method: must be one of ('nelder_mead', 'reference', 'collocation', 'baseline')"),
     ({'hump_velocity': 0.5}, 'planner config hump_velocity: 0.5 is above the maximum 0.29'),
     ({'max_evaluations': 2.5}, 'planner config max_evaluations: expected an integer'),
     ({'solver_threads': 0}, 'planner config solver_threads: 0 is below the minimum 1'),

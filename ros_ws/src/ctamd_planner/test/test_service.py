@@ -17,6 +17,8 @@ from ctamd_planner.cache import PlanCache
 from ctamd_planner.errors import Infeasible, InvalidRequest, PlannerError, SolveAborted, SolverFailed, result_code
 from ctamd_planner.phase_plane import Problem
 from ctamd_planner.reference import ReferenceResult
+from ctamd_planner.collocation import CollocationResult
+from ctamd_planner import yardstick as yardstick_mod
 from ctamd_planner.scheduler import SolveScheduler
 from ctamd_planner.service import PlannerService, PlanRequest, ServiceConfig
 from ctamd_planner.solvers import SOLVERS, Solved, Solver, register
@@ -264,7 +266,8 @@ def test_exhaust_gas_force_is_planned_for(solved, cache_dir):
     smp = s.samples
     sol = simulate_voltage(a, smp['time'], smp['voltage'], smp['theta_m'][0], smp['current'][0],
                            1.05 * smp['time'][-1],
-                           ext=lambda t: -prob.gas_force_peak * math.exp(-t / prob.gas_force_decay) * a.r)
+                           ext=lambda t: -prob.gas_force_peak * math.exp(-t / prob.gas_force_decay) * a.r,
+                           held=True)
     ts = np.linspace(0.0, sol.t[-1], 20001)
     th, om, _ = sol.sol(ts)
     x = lift(a, th)
@@ -277,7 +280,7 @@ def test_exhaust_gas_force_is_planned_for(solved, cache_dir):
     assert k.size and 0.0 < a.r * om[k[0]] <= prob.suite.limits.landing_velocity_max
     # without the planned-for gas force the same voltage would overshoot: the gas is really in the plan
     free = simulate_voltage(a, smp['time'], smp['voltage'], smp['theta_m'][0], smp['current'][0],
-                            smp['time'][-1])
+                            smp['time'][-1], held=True)
     assert np.max(np.abs(lift(a, free.sol(ts[on])[0]) - xp[on])) > 1e-3
 
 
@@ -431,20 +434,31 @@ def test_reference_miss_on_a_feasible_problem_is_solver_failed(solved, monkeypat
 
 
 def test_nelder_mead_plan_reports_its_reference_gap_once_known(solved, monkeypatch):
+    """The gap is to the yardstick (method 'collocation', cached like every entry)."""
     svc0, first = solved
     good = svc0.cache.get(first.job.problem, 'nelder_mead')
 
-    def reference_95(grid, starts=(), **kw):          # pretend the reference is 5 % better
+    def collocation_95(grid, starts=(), **kw):          # pretend the optimum is 5 % better
         prof = grid.evaluate(good.current)
         prof.loss = good.loss / 1.05
-        return ReferenceResult(good.current, prof, 5, 0.1, True, 'fake')
+        return CollocationResult(good.current, prof, 0.1, True, 'fake', 3, 1)
 
-    monkeypatch.setattr(runs_mod, 'reference_optimum', reference_95)
-    svc, _ = make(None)
+    monkeypatch.setattr(yardstick_mod, 'collocation_optimum', collocation_95)
+    svc, _ = make(None, yardstick=False)
     svc.cache.put(first.job.problem, 'nelder_mead', good)
     req = PlanRequest(3000.0, 'intake', 'open')
     assert math.isnan(svc.plan(req).metrics['reference_gap'])
-    svc.plan(PlanRequest(3000.0, 'intake', 'open', 'reference'))
+    col = svc.plan(PlanRequest(3000.0, 'intake', 'open', 'collocation'))
+    assert col.metrics['reference_gap'] == 0.0
     s = svc.plan(req)
     assert s.metrics['reference_gap'] == pytest.approx(0.05, rel=1e-3)
     assert 'above the reference' in s.message
+
+
+def test_a_new_plan_carries_its_gap_to_the_real_yardstick(solved):
+    """The module's service solved the collocation reference after its Nelder–Mead solve."""
+    svc, served = solved
+    ref = svc.cache.get(served.job.problem, 'collocation')
+    assert ref is not None and ref.status == 'ok'
+    gap = served.metrics['reference_gap']
+    assert math.isfinite(gap) and gap >= -1e-6      # no plan on this grid beats the optimum

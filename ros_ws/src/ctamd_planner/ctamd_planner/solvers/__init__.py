@@ -1,6 +1,6 @@
 """The planning methods, one module each, registered by name (see registry.py)."""
 from .registry import SOLVERS, Solved, Solver, register
-from . import nelder_mead, reference, baseline  # noqa: E402,F401 - importing registers them (in this order)
+from . import nelder_mead, reference, collocation, baseline  # noqa: E402,F401 - importing registers them (in this order)
 
 METHODS = tuple(SOLVERS)
 

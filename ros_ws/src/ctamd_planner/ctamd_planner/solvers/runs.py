@@ -21,6 +21,7 @@ from ..phase_plane import Problem
 from ..reference import reference_optimum
 from ..scheduler import Guard, GuardedGrid
 from ..verify import Verifier, profile_ok
+from ..yardstick import Yardstick
 from .registry import Solved, Solver
 
 
@@ -89,7 +90,18 @@ class Runs:
                  f'{r.evaluations} evaluations, {r.wall_time:.1f} s (warm start from {src})')
         if ok:
             self.cache.put(prob, 'nelder_mead', e)
+            self.yardstick(prob, guard)
         return e, True
+
+    def yardstick(self, prob: Problem, guard: Guard):
+        """Solve (once, cached) the collocation reference of prob, so its plans carry their gap."""
+        if not self.cfg.yardstick or guard.cancelled:
+            return
+        try:
+            Yardstick(self.cache, self.cfg.reference_time_limit, self.log).reference(prob)
+            self.verifier.forget(prob, 'nelder_mead')
+        except Exception as err:  # noqa: BLE001 - a yardstick failure never fails a plan
+            self.log(f'collocation reference @ {prob.rpm:g} rpm failed: {err}')
 
     def reference(self, prob: Problem, nm: Entry | None, guard: Guard) -> Entry | None:
         """Final reference entry (cache or a new solve from the NM current); None if it timed out."""
