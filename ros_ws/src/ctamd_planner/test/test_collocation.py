@@ -83,3 +83,12 @@ def test_yardstick_solves_once_per_problem_and_caches_on_disk(tmp_path, monkeypa
     assert again.reference(prob).loss == e.loss
     assert np.isnan(again.gap(prob.replace(rpm=5000.0), 1.0, solve=False))
     assert yardstick_mod.gap(prob, e.loss, PlanCache(tmp_path)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_unipolar_drive_gets_one_sign():
+    import dataclasses
+    suite = dataclasses.replace(SUITE, drive=dataclasses.replace(SUITE.drive, topology='single_switch'))
+    g = PhaseGrid(Problem(suite, 6000.0))
+    r = collocation_optimum(g)
+    assert r.success and 'current_sign' in r.profile.violations
+    assert np.all(r.current * g.prob.sign >= 0.0)
