@@ -155,6 +155,7 @@ class Profile:
     hump_velocity: float       # m/s over the far hump
     stalled: bool              # ω² ≤ 0 somewhere after the start
     violations: dict = field(default_factory=dict)   # name → normalised excess (≤ 0 is satisfied)
+    peak_voltage: float = float('nan')   # V, max |V| of the one-sided node voltages (what the bus must give)
 
     # An L1-penalised optimum sits ON its binding constraint: a relative excess of
     # this size is rounding (the time limits are already the margined ones).
@@ -241,11 +242,13 @@ class PhaseGrid:
         self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
 
     # -- external torque ---------------------------------------------------
-    def ext_torque(self, t):
+    def ext_torque(self, t, exp=np.exp):
+        """The gas torque at times t (exp: casadi's for the collocation's symbols)."""
         p = self.prob
         if p.gas_force_peak <= 0:
             return np.zeros_like(self.theta)
-        return -p.gas_force_peak * np.exp(-np.asarray(t) / p.gas_force_decay) * self.a.r
+        t = np.asarray(t) if exp is np.exp else t
+        return -p.gas_force_peak * exp(-t / p.gas_force_decay) * self.a.r
 
     def cumwork(self, torque):
         """∫ torque dθ from the start, trapezoid on the grid (signed path)."""
@@ -304,19 +307,71 @@ class PhaseGrid:
                 ext = new
                 break
             ext = new
+        else:
+            if self.prob.gas_force_peak > 0:
+                # the vectorised fixed point did not converge (a slow breakaway near the seat,
+                # where its gain exceeds 1, or a stall it cannot leave): march it node by node
+                ext = self.march_gas(current)
+                om2, omega, t, dt = self.motion(current, ext)
         return self.finish(current, didtheta, om2, omega, t, dt, ext)
+
+    def march_gas(self, current):
+        """The gas torque on the grid solved node by node along the path (causal, unique).
+
+        At node k+1 the time τ solves τ = t_k + 2|Δθ|/(ω_k + ω(τ)), where ω(τ) comes from the
+        energy balance with the gas torque at τ; the gas decays with τ, so ω grows with it and
+        the residual is increasing: one root, bracketed by the speeds with the gas of t_k and
+        with none (brentq).  A node no time makes reachable is a stall (the gas stays ∞-decayed
+        beyond, as in the vectorised pass)."""
+        from scipy.optimize import brentq
+        p = self.prob
+        n = self.theta.size
+        base = (2.0 / self.a.J_eq) * (self.U[0] - self.U + self.cumwork(self.kf * current))
+        c = 1.0 / self.a.J_eq
+        ext = np.zeros(n)
+        ext[0] = float(self.ext_torque(np.zeros(1))[0]) if n else 0.0
+        gas = lambda tau: -p.gas_force_peak * math.exp(-tau / p.gas_force_decay) * self.a.r   # noqa: E731
+        wg, tk, om_k = 0.0, 0.0, 0.0
+        for k in range(n - 1):
+            h = 0.5 * self.dth[k]
+            ds = 2.0 * abs(self.dth[k])
+
+            def omega_at(tau):
+                return math.sqrt(max(base[k + 1] + 2.0 * c * (wg + h * (ext[k] + gas(tau))), 0.0))
+
+            def resid(tau):
+                den = om_k + omega_at(tau)
+                return tau - tk - (ds / den if den > 0 else 1e300)
+
+            hi_om = omega_at(math.inf)
+            if om_k + hi_om <= 0:
+                return ext            # stalled: nothing past here is reached (zero gas, t = ∞)
+            lo = tk + ds / (om_k + hi_om)
+            den = om_k + omega_at(tk)
+            hi = tk + ds / den if den > 0 else lo
+            step = max(hi - lo, ds / (om_k + hi_om))
+            while resid(hi) < 0:
+                hi += step
+                step *= 2.0
+            tau = brentq(resid, lo, hi, xtol=1e-16, rtol=1e-15) if resid(lo) < 0 else lo
+            om_k = omega_at(tau)
+            ext[k + 1] = gas(tau)
+            wg += h * (ext[k] + ext[k + 1])
+            tk = tau
+        return ext
 
     def finish(self, current, didtheta, om2, omega, t, dt, ext) -> Profile:
         a = self.a
         stalled = bool(np.any(om2[1:] <= 0.0)) or not np.isfinite(t[-1])
         slope = np.diff(current) / self.dth             # piecewise-linear current between nodes
         if didtheta is None:
-            didtheta = np.gradient(current, self.theta)
+            didtheta = self.node_slope(slope)
         thdot = self.d * omega
         base, v_r, v_l = self.voltages(current, thdot, slope)
         volt = base + a.L * didtheta * thdot
         vmax = max(float(np.max(v_r)), float(np.max(v_l)))
         vmin = min(float(np.min(v_r)), float(np.min(v_l)))
+        v_peak = max(vmax, -vmin)                       # the one-sided voltages: a kink cannot hide
         loss = float(np.sum(ohmic_increment(a.R, dt, current[:-1], current[1:]))) if not stalled else float('inf')
         t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
         dur = float(t[-1])
@@ -337,7 +392,17 @@ class PhaseGrid:
         if self.prob.suite.drive.unipolar:
             viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
         return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
-                       v_land, v_far, stalled, viol)
+                       v_land, v_far, stalled, viol, v_peak)
+
+    @staticmethod
+    def node_slope(slope):
+        """dI/dθ at the nodes of the piecewise-linear current: the mean of its two one-sided
+        slopes (one-sided at the ends).  Not a central difference of the node values, which
+        on a non-uniform grid weights the neighbours by distance and flattens a kink."""
+        s = np.empty(slope.size + 1)
+        s[0], s[-1] = slope[0], slope[-1]
+        s[1:-1] = 0.5 * (slope[:-1] + slope[1:])
+        return s
 
     def voltages(self, current, thdot, slope):
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the
