@@ -10,13 +10,20 @@ planner:
     control_rate_hz: 20000.0                # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)
     model_file: ''                          # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
     # model.*: 20 optional keys, unset by default (listed in the README table)
-    speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]  # engine speeds solved ahead (both directions) and kept in the cache [rpm] (1.0 … 100000.0)
+    speed_grid_rpm: [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]  # engine speeds solved ahead (both directions) when there is no dense map (map.enabled false, or a default method other than nelder_mead) [rpm] (1.0 … 100000.0)
+    map:
+      enabled: true                         # keep a dense plan map of nelder_mead: nodes every map.step_rpm, built at start-up (presolve), in-between speeds served interpolated at once and polished in the background
+      min_rpm: 500.0                        # lowest map node [rpm] (1.0 … 100000.0)
+      max_rpm: 7000.0                       # highest map node [rpm] (1.0 … 100000.0)
+      step_rpm: 250.0                       # map node spacing (interpolation between nodes stays within 1 % of the exact plan's loss: docs/nodes.md) [rpm] (10.0 … 10000.0)
+      polish: true                          # polish every in-between speed served: a short warm-started Nelder–Mead at that speed, cached and published on planned_trajectory
+      polish_evaluations: 1500              # Nelder–Mead evaluation budget of one polish (10 … 1000000)
     cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
     method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'baseline')
     sample_rate_hz: 20000.0                 # default trajectory sample rate (0 = control_rate_hz) [Hz] (0.0 … 1000000.0)
     hump_velocity: 0.12                     # planned valve speed over the far cogging hump [m/s] (0.01 … 0.29)
     max_evaluations: 15000                  # Nelder–Mead objective evaluation budget per solve (10 … 1000000)
-    presolve: true                          # solve the speed grid in the background at start-up
+    presolve: true                          # build the map (or solve the speed grid) in the background at start-up
     min_speed_rpm: 100.0                    # lowest engine speed accepted (below: INVALID_REQUEST) [rpm] (1.0 … 100000.0)
     max_speed_rpm: 20000.0                  # highest engine speed accepted (above: INVALID_REQUEST) [rpm] (1.0 … 100000.0)
     confirm_with_reference: true            # confirm a Nelder–Mead failure with the reference optimum before answering INFEASIBLE

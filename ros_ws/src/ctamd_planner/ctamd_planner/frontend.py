@@ -9,8 +9,14 @@
   wait on solves and those the cache answers at once, so at most
   ``executor_threads - 2`` may wait; beyond that a request is SOLVER_FAILED
   ("planner busy", its solve goes on).
-* Presolve: a background thread solves the speed grid × (open, close),
-  fastest first, logging ``presolve i/n: ...`` and ``presolve done: ...``.
+* Presolve: a background thread builds the dense plan map (dense_map.py) of
+  the default method: its nodes × (open, close), chains of nodes solved by
+  continuation fastest first, as many chains at once as the scheduler has
+  workers; without a map, the speed grid × (open, close), fastest first.
+  Either logs ``presolve i/n: ...`` and ``presolve done: ...``.
+* In-between speeds: a request the cache cannot answer gets the map's
+  in-between plan at once (its polish queued in the scheduler's pool); a
+  finished polish is published on the latched topic.
 * Publish de-duplication: each served plan is published on its (valve kind,
   direction) history unless it is that pair's latest already.
 """
@@ -83,6 +89,12 @@ class PlannerFrontEnd:
         self._last_published: dict[tuple, tuple] = {}
         self._publish_lock = threading.Lock()
         self._presolve_thread: threading.Thread | None = None
+        self._progress_lock = threading.Lock()
+        dense = service.map
+        if dense is not None:       # polishes run in the solve pool; their plans are published
+            dense.submit = getattr(scheduler, 'submit_call', None)
+            dense.cancel = scheduler.cancel
+            dense.on_polished = self._on_polished
 
     # -- requests ------------------------------------------------------------------
     def answer(self, fields, fill: Callable[[Served], None] = lambda served: None) -> Answer:
@@ -113,7 +125,7 @@ class PlannerFrontEnd:
     def handle(self, req: PlanRequest) -> Served:
         """The served plan of a request (the cache path at once, else admission, solve, wait)."""
         job = self.svc.resolve(req)
-        solved = self.svc.lookup(job)
+        solved = self.svc.instant(job)
         if solved is None:
             with self._waiting_lock:
                 if self._waiting >= self.cfg.executor_threads - 2:
@@ -145,26 +157,69 @@ class PlannerFrontEnd:
             self._last_published[pair] = ident
         self.publish(pair, served)
 
+    def _on_polished(self, job, solved):
+        try:
+            self._publish(self.svc.serve(job, solved))
+        except Exception as e:  # noqa: BLE001 - a polish is a background improvement: log, go on
+            self.log.error(f'publishing the polished plan of {job.describe()}: {type(e).__name__}: {e}')
+
     # -- presolve ------------------------------------------------------------------
+    def uses_map(self) -> bool:
+        """The presolve builds the dense map (the default method is the map's), not the grid."""
+        dense = self.svc.map
+        return dense is not None and dense.handles_method(self.svc.cfg.method)
+
     def start(self):
-        """Start the presolve thread (if enabled and there is a grid)."""
-        if self.cfg.presolve and self.grid:
+        """Start the presolve thread (if enabled and there is a map or a grid)."""
+        if self.cfg.presolve and (self.uses_map() or self.grid):
             self._presolve_thread = threading.Thread(target=self.presolve, name='planner-presolve', daemon=True)
             self._presolve_thread.start()
 
     def presolve(self):
-        """Solve the grid, fastest first, logging progress; stops early on shutdown."""
+        """Build the map (or solve the grid), logging progress; stops early on shutdown."""
         log = self.log
         t0 = time.monotonic()
         try:
-            jobs = self.svc.grid_jobs(self.grid)
+            if self.uses_map():
+                speeds = self.svc.map.nodes
+                chains = [self.svc.grid_jobs(c, (d,)) for d in DIRECTIONS for c in self.svc.map.node_chains()]
+                what = f'map of {len(speeds)} nodes {speeds[0]:g}..{speeds[-1]:g} rpm'
+            else:
+                speeds = self.grid
+                chains = [self.svc.grid_jobs(self.grid)]
+                what = f'{len(speeds)} speeds'
         except PlannerError as e:
             log.error(f'presolve: {e}')
             return
-        n, ok = len(jobs), 0
-        log.info(f'presolve: {n} plans ({len(self.grid)} speeds x {len(DIRECTIONS)} directions, method '
-                 f'{self.svc.cfg.method})')
-        for i, job in enumerate(jobs, 1):
+        n = sum(len(c) for c in chains)
+        log.info(f'presolve: {n} plans ({what} x {len(DIRECTIONS)} directions, method {self.svc.cfg.method}'
+                 f'{f", {len(chains)} chains" if len(chains) > 1 else ""})')
+        count = {'i': 0, 'ok': 0}
+        if len(chains) == 1:
+            self._chain(chains[0], n, count)
+        else:
+            # one thread per chain: each waits on its own solves, the pool runs as many as it has workers
+            threads = [threading.Thread(target=self._chain, args=(c, n, count), name=f'planner-map-{k}',
+                                        daemon=True) for k, c in enumerate(chains)]
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+        if self.sched.cancel.is_set():
+            return
+        log.info(f'presolve done: {count["ok"]}/{n} plans in {time.monotonic() - t0:.1f} s')
+
+    def _chain(self, jobs, n, count):
+        """Solve jobs in order (each warm-starts from the nearest solved speed: the previous one)."""
+        log = self.log
+
+        def tick(ok):
+            with self._progress_lock:
+                count['i'] += 1
+                count['ok'] += int(ok)
+                return count['i']
+
+        for job in jobs:
             if self.sched.cancel.is_set():
                 return
             t1 = time.monotonic()
@@ -175,17 +230,15 @@ class PlannerFrontEnd:
                     fut, _ = self.sched.submit(job)
                     s = fut.result()
                 m = s.plan.metrics()
-                ok += 1
-                log.info(f'presolve {i}/{n}: {job.direction} @ {job.rpm:g} rpm: {m["ohmic_loss"]:.4g} J, '
+                log.info(f'presolve {tick(True)}/{n}: {job.direction} @ {job.rpm:g} rpm: {m["ohmic_loss"]:.4g} J, '
                          f'5-95 % {m["t_5_95"] * 1e3:.3f} ms ({s.method}, '
                          f'{"cached" if cached else f"{time.monotonic() - t1:.1f} s"})')
             except PlannerError as e:
                 if self.sched.cancel.is_set():
                     return
-                log.warning(f'presolve {i}/{n}: {job.direction} @ {job.rpm:g} rpm: code {e.code}: {e}')
+                log.warning(f'presolve {tick(False)}/{n}: {job.direction} @ {job.rpm:g} rpm: code {e.code}: {e}')
             except Exception as e:  # noqa: BLE001 - the presolve never takes the node down
-                log.error(f'presolve {i}/{n}: {type(e).__name__}: {e}')
-        log.info(f'presolve done: {ok}/{n} plans in {time.monotonic() - t0:.1f} s')
+                log.error(f'presolve {tick(False)}/{n}: {type(e).__name__}: {e}')
 
     # -- shutdown ------------------------------------------------------------------
     @contextmanager

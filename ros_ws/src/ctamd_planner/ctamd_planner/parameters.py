@@ -13,6 +13,7 @@ from ctamd_model import SuiteParams, default_model_file, load_suite
 from ctamd_runtime.schema import SHARED, ConfigError, Param, Schema, model_overrides
 
 from .config import SAMPLE_RATE_RANGE, ServiceConfig
+from .dense_map import MapConfig
 from .frontend import FrontEndConfig
 from .solvers import METHODS
 
@@ -26,6 +27,13 @@ def _check(cfg: dict):
     for rpm in cfg['speed_grid_rpm']:
         if not lo <= rpm <= hi:
             raise ConfigError(f'speed_grid_rpm holds {rpm:g}, outside [{lo:g}, {hi:g}] rpm')
+    if cfg['map.enabled']:
+        mlo, mhi = cfg['map.min_rpm'], cfg['map.max_rpm']
+        if not mlo < mhi:
+            raise ConfigError(f'map.min_rpm {mlo:g} must be below map.max_rpm {mhi:g}')
+        if mlo < lo or mhi > hi:
+            raise ConfigError(f'the map [{mlo:g}, {mhi:g}] rpm must lie within [{lo:g}, {hi:g}] rpm '
+                              '(min_speed_rpm, max_speed_rpm)')
     rate, (rlo, rhi) = sample_rate(cfg), SAMPLE_RATE_RANGE
     if not rlo <= rate <= rhi:
         name = 'sample_rate_hz' if cfg['sample_rate_hz'] else 'control_rate_hz (sample_rate_hz is 0)'
@@ -35,7 +43,17 @@ def _check(cfg: dict):
 SCHEMA = Schema('planner', (
     SHARED,
     Param('speed_grid_rpm', [1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0],
-          'engine speeds solved ahead (both directions) and kept in the cache', **SPEED),
+          'engine speeds solved ahead (both directions) when there is no dense map (map.enabled false, or a '
+          'default method other than nelder_mead)', **SPEED),
+    Param('map.enabled', True, 'keep a dense plan map of nelder_mead: nodes every map.step_rpm, built at start-up '
+          '(presolve), in-between speeds served interpolated at once and polished in the background'),
+    Param('map.min_rpm', 500.0, 'lowest map node', **SPEED),
+    Param('map.max_rpm', 7000.0, 'highest map node', **SPEED),
+    Param('map.step_rpm', 250.0, 'map node spacing (interpolation between nodes stays within 1 % of the exact '
+          "plan's loss: docs/nodes.md)", unit='rpm', lo=10.0, hi=1.0e4),
+    Param('map.polish', True, 'polish every in-between speed served: a short warm-started Nelder–Mead at that '
+          'speed, cached and published on planned_trajectory'),
+    Param('map.polish_evaluations', 1500, 'Nelder–Mead evaluation budget of one polish', lo=10, hi=1000000),
     Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
           '~/.cache/ctamd_planner)'),
     Param('method', 'nelder_mead', 'default method of a request that names none', choices=METHODS),
@@ -43,7 +61,7 @@ SCHEMA = Schema('planner', (
           lo=0.0, hi=SAMPLE_RATE_RANGE[1]),
     Param('hump_velocity', 0.12, 'planned valve speed over the far cogging hump', unit='m/s', lo=0.01, hi=0.29),
     Param('max_evaluations', 15000, 'Nelder–Mead objective evaluation budget per solve', lo=10, hi=1000000),
-    Param('presolve', True, 'solve the speed grid in the background at start-up'),
+    Param('presolve', True, 'build the map (or solve the speed grid) in the background at start-up'),
     Param('min_speed_rpm', 100.0, 'lowest engine speed accepted (below: INVALID_REQUEST)', **SPEED),
     Param('max_speed_rpm', 20000.0, 'highest engine speed accepted (above: INVALID_REQUEST)', **SPEED),
     Param('confirm_with_reference', True, 'confirm a Nelder–Mead failure with the reference optimum before '
@@ -80,6 +98,15 @@ def service_config(cfg: dict) -> ServiceConfig:
 def front_end_config(cfg: dict) -> FrontEndConfig:
     return FrontEndConfig(executor_threads=cfg['executor_threads'], request_timeout=cfg['request_timeout'],
                           grid=tuple(cfg['speed_grid_rpm']), presolve=cfg['presolve'])
+
+
+def map_config(cfg: dict) -> MapConfig | None:
+    """The dense map's settings (None: map.enabled false); one continuation chain per solve worker."""
+    if not cfg['map.enabled']:
+        return None
+    return MapConfig(min_rpm=cfg['map.min_rpm'], max_rpm=cfg['map.max_rpm'], step_rpm=cfg['map.step_rpm'],
+                     polish=cfg['map.polish'], polish_evaluations=cfg['map.polish_evaluations'],
+                     chains=cfg['solver_threads'])
 
 
 def cache_dir(cfg: dict, default: Path) -> Path:

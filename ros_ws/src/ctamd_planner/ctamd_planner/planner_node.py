@@ -43,7 +43,7 @@ class PlannerNode(Node):
         cfg, fe = parameters.service_config(p), parameters.front_end_config(p)
         cache_dir = parameters.cache_dir(p, default_cache_dir())
         cache = PlanCache(cache_dir)
-        svc = PlannerService(suite, cache, cfg, log=log.info)
+        svc = PlannerService(suite, cache, cfg, log=log.info, map_config=parameters.map_config(p))
         self.core = PlannerFrontEnd(svc, SolveScheduler(svc, workers=p['solver_threads']), fe, log,
                                     publish=self._publish, to_request=converters.plan_request)
         self.executor_threads = fe.executor_threads
@@ -63,7 +63,14 @@ class PlannerNode(Node):
             log.warning(f'{len(cache.errors)} unreadable cache entries ignored')
         log.info(f'planner ready: model {src} (digest {suite.digest()}), planner {planner_version()}, '
                  f'method {cfg.method}, {cfg.sample_rate_hz:g} Hz, NM budget {cfg.max_evaluations}, '
-                 f'cache {cache_dir}, grid {[f"{r:g}" for r in self.core.grid]} rpm, presolve {fe.presolve}')
+                 f'cache {cache_dir}, {self._presolved()}, presolve {fe.presolve}')
+
+    def _presolved(self) -> str:
+        dense = self.core.svc.map
+        if self.core.uses_map():
+            return f'map {dense.nodes[0]:g}..{dense.nodes[-1]:g} rpm every {dense.cfg.step_rpm:g} rpm'
+        return f'grid {[f"{r:g}" for r in self.core.grid]} rpm'
+
 
     def _now(self):
         return self.get_clock().now().to_msg()

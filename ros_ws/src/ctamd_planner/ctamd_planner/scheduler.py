@@ -85,17 +85,21 @@ class SolveScheduler:
 
     def submit(self, job) -> tuple[Future, bool]:
         """(future of the solve, shared): shared is True if it joined a solve already in flight."""
+        return self.submit_call(job.key, lambda: self.svc.solve(job, self.cancel))
+
+    def submit_call(self, key: str, fn) -> tuple[Future, bool]:
+        """Run ``fn()`` in the pool (a map node, a polish); calls with one key share one Future."""
         with self._lock:
-            f = self._inflight.get(job.key)
+            f = self._inflight.get(key)
             if f is not None and not f.done():
                 self.shared += 1
                 return f, True
             if self.cancel.is_set():
                 raise SolveAborted('planner shutting down')
-            f = self.pool.submit(self.svc.solve, job, self.cancel)
-            self._inflight[job.key] = f
+            f = self.pool.submit(fn)
+            self._inflight[key] = f
         # outside the lock: a solve that is already done runs the callback here, and _done takes the lock
-        f.add_done_callback(lambda fut, k=job.key: self._done(k, fut))
+        f.add_done_callback(lambda fut, k=key: self._done(k, fut))
         return f, False
 
     def _done(self, key, fut):

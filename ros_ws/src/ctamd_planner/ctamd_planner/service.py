@@ -4,6 +4,7 @@
 
     job    = svc.resolve(request)        # the node's view of a PlanRequest (raises InvalidRequest/Infeasible)
     solved = svc.lookup(job)             # answer at once from the cache (or the cheap baseline), else None
+    solved = svc.instant(job)            # ... or from the dense plan map (dense_map.py), else None
     solved = svc.solve(job)              # the full solve (blocking: run it in a worker thread)
     served = svc.serve(job, solved)      # sample at the request's rate, final check, metrics, message
 
@@ -30,11 +31,14 @@ from ctamd_model import SuiteParams
 
 from .cache import PlanCache
 from .config import ServiceConfig
+from .dense_map import DenseMap, MapConfig
 from .phase_plane import DIRECTIONS
 from .request import Job, PlanRequest, resolve
 from .scheduler import Guard
 from .solvers import SOLVERS, Solved
 from .solvers.runs import Runs
+from .plan import Plan
+from .phase_plane import Problem
 from .verify import Verifier, check_samples
 
 
@@ -55,14 +59,21 @@ class PlannerService:
     """Validation, cache, solves and serving; thread-safe (lookups and solves may run concurrently)."""
 
     def __init__(self, suite: SuiteParams | None = None, cache: PlanCache | None = None,
-                 config: ServiceConfig | None = None, log=None):
+                 config: ServiceConfig | None = None, log=None, map_config: MapConfig | None = None):
         self.suite = suite or SuiteParams()
         self.cache = cache if cache is not None else PlanCache(None)
         self.cfg = config or ServiceConfig()
         self.log = log if log is not None else (lambda msg: None)
         self.runs = Runs(self.suite, self.cache, self.cfg, Verifier(self.cache, self.log), self.log)
         self.solvers = {name: cls(self.runs) for name, cls in SOLVERS.items()}
-        self.stats = {'solves': 0, 'cache_hits': 0}
+        self.stats = {'solves': 0, 'cache_hits': 0, 'from_map': 0}
+        # The dense plan map of the default method (None: no map, every new speed is solved);
+        # the front end connects it to the scheduler (polishes) and the publisher.
+        self.map = DenseMap(self, map_config) if map_config is not None else None
+        # The yardstick seam: gap(problem, loss) -> relative gap of a plan's loss to the
+        # reference optimum of that problem (the collocation reference's cached gap).  None
+        # until it exists: a plan's gap is then known only where a reference entry is cached.
+        self.gap = None
 
     def resolve(self, req: PlanRequest) -> Job:
         return resolve(req, self.suite, self.cfg, self.cache.key)
@@ -73,6 +84,31 @@ class PlannerService:
         if s is not None and s.from_cache:
             self.stats['cache_hits'] += 1
         return s
+
+    def instant(self, job: Job) -> Solved | None:
+        """The answer without waiting: the cache, else the dense map (an in-between plan, its polish
+        queued); None = needs a solve."""
+        s = self.lookup(job)
+        if s is None and self.map is not None:
+            s = self.map.serve(job)
+            if s is not None:
+                self.stats['from_map'] += 1
+        return s
+
+    def reference_gap(self, prob: Problem, plan: Plan) -> float:
+        """The plan's gap to the reference optimum at its speed; NaN while none is known."""
+        if math.isfinite(plan.reference_gap):
+            return float(plan.reference_gap)
+        loss = plan.metrics()['ohmic_loss']
+        ref = self.cache.get(prob, 'reference')
+        if ref is not None and ref.status == 'ok' and ref.loss > 0:
+            return float(loss / ref.loss - 1.0)
+        if self.gap is not None:
+            try:
+                return float(self.gap(prob, loss))
+            except Exception as e:  # noqa: BLE001 - a yardstick failure leaves the gap unknown, not the plan
+                self.log(f'reference gap @ {prob.rpm:g} rpm unknown: {type(e).__name__}: {e}')
+        return float('nan')
 
     def solve(self, job: Job, cancel: threading.Event | None = None) -> Solved:
         """Blocking: the cached answer or a new solve (stored in the cache)."""
@@ -89,6 +125,8 @@ class PlannerService:
         plan = solved.plan
         samples = plan.sample(job.rate)
         check_samples(job.problem, samples, solved.method)
+        if not math.isfinite(plan.reference_gap) and self.gap is not None:
+            plan.reference_gap = self.reference_gap(job.problem, plan)
         m = plan.metrics()
         if solved.from_cache:
             m['solve_wall_time'] = 0.0

@@ -5,6 +5,7 @@ import pytest
 
 from ctamd_model import SuiteParams
 from ctamd_planner import parameters
+from ctamd_planner.dense_map import MapConfig
 from ctamd_planner.service import ServiceConfig
 from ctamd_planner.solvers import METHODS
 from ctamd_runtime.schema import SHARED, ConfigError
@@ -14,7 +15,7 @@ SCHEMA = parameters.SCHEMA
 
 def test_every_own_parameter_is_read_only_and_numbers_have_ranges():
     own = [p for p in SCHEMA if p.name not in SHARED]
-    assert len(own) == 18 and not SCHEMA.live
+    assert len(own) == 24 and not SCHEMA.live
     for p in own:
         if p.scalar_type in (int, float):
             assert p.lo is not None and p.hi is not None, p.name
@@ -27,6 +28,9 @@ def test_defaults_are_the_service_defaults():
     fe = parameters.front_end_config(cfg)
     assert (fe.executor_threads, fe.request_timeout, fe.presolve) == (6, 300.0, True)
     assert fe.grid == (1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0)
+    assert parameters.map_config(cfg) == MapConfig()        # one continuation chain per solve worker
+    assert parameters.map_config(SCHEMA.resolve({'map.enabled': False})) is None
+    assert parameters.map_config(SCHEMA.resolve({'solver_threads': 1})).chains == 1
     assert parameters.cache_dir(cfg, Path('/x')) == Path('/x')
     assert parameters.cache_dir({'cache_dir': '~/plans'}, Path('/x')) == Path.home() / 'plans'
 
@@ -47,6 +51,9 @@ def test_a_zero_sample_rate_means_the_control_rate():
     ({'max_speed_rpm': 5000.0}, 'speed_grid_rpm holds 6000, outside [100, 5000] rpm'),
     ({'sample_rate_hz': 500.0}, 'sample_rate_hz 500 Hz is outside the sample rates [1000, 1e+06] Hz'),
     ({'sample_rate_hz': 0.0, 'control_rate_hz': 100.0}, 'control_rate_hz (sample_rate_hz is 0) 100 Hz is outside'),
+    ({'map': {'min_rpm': 5000.0, 'max_rpm': 4000.0}}, 'map.min_rpm 5000 must be below map.max_rpm 4000'),
+    ({'min_speed_rpm': 600.0, 'speed_grid_rpm': [6000.0]}, 'the map [500, 7000] rpm must lie within [600, 20000] rpm'),
+    ({'map': {'step_rpm': 1.0}}, 'planner config map.step_rpm: 1.0 is below the minimum 10.0'),
     ({'reference_time_limt': 5.0}, "unknown key 'reference_time_limt'; did you mean reference_time_limit"),
 ])
 def test_bad_values_are_one_line_config_errors(user, text):

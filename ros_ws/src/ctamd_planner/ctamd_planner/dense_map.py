@@ -1,0 +1,299 @@
+"""The dense plan map: a plan for any speed in the map's range at once (no rclpy).
+
+Nodes
+-----
+Nelder–Mead plans at evenly spaced speeds (``MapConfig.nodes``) of every
+mapped problem, solved in the background by *continuation*: each chain of
+nodes runs from its fastest speed down, and every solve is warm-started from
+the nearest solved speed (``Runs.nelder_mead`` takes the nearest cache
+entry's ``x``), i.e. from the neighbouring node.  A node is just the ordinary
+cache entry at that speed: a cache filled from disk or from a map file counts
+as built.
+
+Between nodes (``DenseMap.serve``)
+----------------------------------
+1. the shape parameters x of the two neighbouring nodes, interpolated in
+   speed, evaluated at the REQUESTED speed (that evaluation is the
+   re-verification: every limit at that speed);
+2. if that fails a limit: the nearer node's x, evaluated at the requested speed;
+3. if that fails too, or a neighbour is missing (map not built yet): the
+   covering rule, the plan of the slowest solved speed >= the request (its
+   timing limits are tighter, so it is valid below), re-verified here.
+Then a *polish* is queued: a short Nelder–Mead at the exact speed, warm-started
+from the served x, whose result becomes the cache entry of that speed (served
+from then on) and is handed to ``on_polished`` (the node publishes it).
+
+Every served plan carries ``reference_gap`` when a reference loss is known
+(``PlannerService.reference_gap``: a reference entry at that speed, else the
+service's ``gap`` seam for the collocation yardstick; NaN while neither exists).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .cache import Entry, rpm_tag
+from .errors import PlannerError
+from .optimiser import BernsteinShape, nelder_mead
+from .phase_plane import PhaseGrid, Problem
+from .plan import Plan, plan_from_profile
+from .scheduler import Guard, GuardedGrid
+from .solvers import Solved
+from .verify import profile_ok
+
+METHOD = 'nelder_mead'       # the method the map holds (the node's default)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    min_rpm: float = 500.0
+    max_rpm: float = 7000.0
+    step_rpm: float = 250.0            # node spacing (docs/nodes.md: interpolation within 1 % of exact)
+    polish: bool = True                # queue a polish of every served in-between speed
+    polish_evaluations: int = 1500     # Nelder–Mead budget of one polish
+    chains: int = 2                    # continuation chains per direction (one per solve worker)
+
+    def __post_init__(self):
+        if not (0 < self.min_rpm < self.max_rpm and math.isfinite(self.max_rpm)):
+            raise ValueError(f'map needs 0 < min_rpm < max_rpm, got {self.min_rpm!r}, {self.max_rpm!r}')
+        if not (self.step_rpm > 0 and math.isfinite(self.step_rpm)):
+            raise ValueError(f'map step_rpm must be > 0, got {self.step_rpm!r}')
+        if int(self.polish_evaluations) < 10 or int(self.chains) < 1:
+            raise ValueError('map polish_evaluations must be >= 10 and chains >= 1')
+
+    def nodes(self) -> tuple[float, ...]:
+        n = int(math.floor((self.max_rpm - self.min_rpm) / self.step_rpm + 1e-9))
+        pts = [self.min_rpm + k * self.step_rpm for k in range(n + 1)]
+        if pts[-1] < self.max_rpm - 1e-6:
+            pts.append(self.max_rpm)
+        return tuple(float(round(p, 6)) for p in pts)
+
+    def covers(self, rpm: float) -> bool:
+        return self.min_rpm <= rpm <= self.max_rpm
+
+
+def chains(nodes, k: int) -> list[list[float]]:
+    """``nodes`` cut into k contiguous chains, each ordered fastest first (continuation downwards)."""
+    nodes = sorted(nodes)
+    k = max(1, min(int(k), len(nodes)))
+    cuts = np.array_split(np.arange(len(nodes)), k)
+    return [[nodes[i] for i in reversed(c)] for c in reversed(cuts) if len(c)]
+
+
+def interpolation_weight(lo: float, hi: float, rpm: float) -> float:
+    """Weight of the upper node at rpm, linear in 1/rpm: the time limits scale as 1/rpm, so the
+    interpolated shape's transition time follows the limit between the nodes."""
+    if hi == lo:
+        return 0.0
+    return (1.0 / lo - 1.0 / rpm) / (1.0 / lo - 1.0 / hi)
+
+
+def evaluate_x(prob: Problem, x) -> tuple[np.ndarray, object]:
+    """(current, profile) of Nelder–Mead parameters x at ``prob``'s speed (profile None: stalls)."""
+    x = np.asarray(x, dtype=float)
+    shape = BernsteinShape(PhaseGrid(prob), (x.size - 1) // 2)
+    cur, a, prof = shape.current(x)
+    return cur, (prof if a >= 0 else None)
+
+
+class DenseMap:
+    """Nodes, in-between serving and polishes over a PlannerService (``svc``); thread-safe.
+
+    ``submit(key, fn)`` runs fn() in the background (the SolveScheduler's
+    ``submit_call``: calls with one key share one run; None: no polishes);
+    ``on_polished(job, solved)`` receives every finished polish; ``cancel``
+    stops a running polish (the scheduler's shutdown event).
+    """
+
+    MEMO = 256
+    LEAN_STEPS = 4
+
+    def __init__(self, svc, config: MapConfig, submit: Callable | None = None,
+                 on_polished: Callable | None = None, cancel: threading.Event | None = None):
+        self.svc, self.cfg = svc, config
+        self.submit = submit
+        self.on_polished = on_polished or (lambda job, solved: None)
+        self.cancel = cancel
+        self.nodes = np.array(config.nodes())
+        self._served: dict[str, Solved] = {}     # job key → in-between plan served (until polished)
+        self._lock = threading.Lock()
+        self.stats = {'interpolated': 0, 'nearest': 0, 'covering': 0, 'polished': 0, 'polish_failed': 0}
+
+    # -- nodes ------------------------------------------------------------------------
+    def bracket(self, rpm: float) -> tuple[float, float]:
+        """(lower, upper) node speeds around rpm (equal on a node)."""
+        i = int(np.searchsorted(self.nodes, rpm))
+        if i < self.nodes.size and abs(self.nodes[i] - rpm) < 1e-6:
+            return float(self.nodes[i]), float(self.nodes[i])
+        return float(self.nodes[max(i - 1, 0)]), float(self.nodes[min(i, self.nodes.size - 1)])
+
+    def node(self, prob: Problem, rpm: float) -> Entry | None:
+        """The ok Nelder–Mead entry (with x) of prob's family at ``rpm``: a built node, or None."""
+        e = self.svc.cache.get(prob.replace(rpm=rpm), METHOD)
+        return e if e is not None and e.status == 'ok' and e.x is not None else None
+
+    def built(self, prob: Problem) -> int:
+        return sum(self.node(prob, r) is not None for r in self.nodes)
+
+    # -- serving ----------------------------------------------------------------------
+    @staticmethod
+    def handles_method(method: str) -> bool:
+        return method == METHOD
+
+    def handles(self, job) -> bool:
+        return job.method == METHOD and self.cfg.covers(job.rpm)
+
+    def serve(self, job) -> Solved | None:
+        """An in-between plan for ``job`` at once (and a polish queued), or None (solve it)."""
+        if not self.handles(job):
+            return None
+        with self._lock:
+            s = self._served.get(job.key)
+        if s is not None:
+            return s
+        prob = job.problem
+        own = self.svc.cache.get(prob, METHOD)
+        if own is not None and own.status == 'ok' and own.current is not None:
+            # a polish that stopped on its budget: not final for a full solve, but the best at this speed
+            s = self._from_current(prob, own.current, own.x, 'polished at this speed', own)
+            if s is not None:
+                return s
+        s, x0 = self._between(prob)
+        if s is None:
+            s, x0 = self._covering(prob)
+        if s is None:
+            return None
+        with self._lock:
+            if len(self._served) > self.MEMO:
+                self._served.clear()
+            self._served[job.key] = s
+        self._queue_polish(job, x0)
+        return s
+
+    def _between(self, prob: Problem):
+        lo, hi = self.bracket(prob.rpm)
+        if not lo <= prob.rpm <= hi:
+            return None, None
+        e_lo, e_hi = self.node(prob, lo), self.node(prob, hi)
+        if e_lo is None or e_hi is None or e_lo.x.shape != e_hi.x.shape:
+            return None, None
+        w = interpolation_weight(lo, hi, prob.rpm)
+        what = f'interpolated between the map nodes {lo:g} and {hi:g} rpm'
+        # Where the time limit binds, a shape a little short of it would fail at this speed:
+        # lean the weight towards the faster node's shape until the plan passes (or give up).
+        for k in range(self.LEAN_STEPS):
+            wk = w + (1.0 - w) * k / self.LEAN_STEPS
+            x = (1.0 - wk) * e_lo.x + wk * e_hi.x
+            s = self._from_x(prob, x, what if k == 0 else f'{what}, leaning {100 * (wk - w):.0f} % to {hi:g}')
+            if s is not None:
+                self.stats['interpolated'] += 1
+                return s, x
+        near = e_lo if prob.rpm - lo < hi - prob.rpm else e_hi
+        s = self._from_x(prob, near.x, f'the nearer map node {near.rpm:g} rpm ({what} fails a limit)')
+        if s is not None:
+            self.stats['nearest'] += 1
+            return s, near.x
+        return None, None
+
+    def _covering(self, prob: Problem):
+        """The slowest ok plan made for a speed >= the request, re-verified at the request."""
+        above = [e for e in self.svc.cache.entries(prob, METHOD)
+                 if e.status == 'ok' and e.current is not None and e.rpm >= prob.rpm
+                 and rpm_tag(e.rpm) != rpm_tag(prob.rpm)]
+        for e in above:
+            s = self._from_current(prob, e.current, e.x, f'covering plan of {e.rpm:g} rpm (no map node here yet)',
+                                   e)
+            if s is not None:
+                self.stats['covering'] += 1
+                return s, e.x
+        return None, None
+
+    def _from_x(self, prob: Problem, x, what: str) -> Solved | None:
+        cur, prof = evaluate_x(prob, x)
+        if not profile_ok(prob, prof):
+            return None
+        return self._solved(prob, PhaseGrid(prob), prof, what, 0, 0.0)
+
+    def _from_current(self, prob, current, x, what, e: Entry) -> Solved | None:
+        g = PhaseGrid(prob)
+        if current.shape != g.theta.shape:
+            return None
+        prof = g.evaluate(current)
+        if not profile_ok(prob, prof):
+            return None
+        return self._solved(prob, g, prof, what, e.evaluations, e.wall_time)
+
+    def _solved(self, prob, g, prof, what, evaluations, wall_time) -> Solved:
+        plan = plan_from_profile(METHOD, g, prof, evaluations=evaluations, wall_time=wall_time)
+        plan.reference_gap = self.reference_gap(prob, plan)
+        plan.extra['map'] = what
+        return Solved(plan, METHOD, True, what)
+
+    def reference_gap(self, prob: Problem, plan: Plan) -> float:
+        return self.svc.reference_gap(prob, plan)
+
+    # -- polish -----------------------------------------------------------------------
+    def _queue_polish(self, job, x0):
+        if not self.cfg.polish or self.submit is None or x0 is None:
+            return
+        try:
+            self.submit(f'polish:{job.key}', lambda: self._polish_logged(job, x0))
+        except PlannerError:
+            pass                      # shutting down: the served plan stays
+
+    def _polish_logged(self, job, x0):
+        try:
+            return self.polish(job, x0)
+        except PlannerError as e:     # cancelled or over its time limit: the served plan stays
+            self.svc.log(f'polish of {job.describe()}: {e}')
+        except Exception as e:  # noqa: BLE001 - a background polish never takes the node down
+            self.svc.log(f'polish of {job.describe()} failed: {type(e).__name__}: {e}')
+        self._forget(job)
+        return None
+
+    def polish(self, job, x0) -> Solved | None:
+        """A short warm-started Nelder–Mead at the exact speed; its entry replaces the served plan
+        (and goes to ``on_polished``).  None if it found no feasible plan (the served one stays)."""
+        prob = job.problem
+        t0 = time.monotonic()
+        guard = Guard(self.cancel, self.svc.cfg.solve_time_limit, f'polish of {job.describe()}')
+        with self.svc.runs.lock(job.key):
+            done = self.svc.runs.final(self.svc.cache.get(prob, METHOD))
+            if done is not None and done.status == 'ok':
+                self._forget(job)          # solved meanwhile (a full solve or a map node)
+                return self.svc.lookup(job)
+            budget = int(self.cfg.polish_evaluations)
+            r = nelder_mead(GuardedGrid(prob, guard), x0=x0, max_evaluations=budget)
+            if not profile_ok(prob, r.profile):
+                self.stats['polish_failed'] += 1
+                self.svc.log(f'polish @ {prob.rpm:g} rpm found no feasible plan: keeping the served one')
+                self._forget(job)
+                return None
+            e = Entry(prob.rpm, METHOD, 'ok', r.current, np.asarray(r.x, float), float(r.profile.loss),
+                      int(r.evaluations), float(r.wall_time), budget)
+            self.svc.cache.put(prob, METHOD, e)
+            self.svc.runs.verifier.forget(prob, METHOD)
+        self._forget(job)
+        self.stats['polished'] += 1
+        s = self._from_current(prob, e.current, e.x, 'polished at this speed', e)
+        if s is None:
+            return None
+        s = Solved(s.plan, METHOD, False, f'polished at this speed ({e.evaluations} evaluations, '
+                                           f'{time.monotonic() - t0:.1f} s)')
+        self.svc.log(f'polish {job.describe()}: {e.loss:.4g} J, {e.evaluations} evaluations, '
+                     f'{time.monotonic() - t0:.1f} s')
+        self.on_polished(job, s)
+        return s
+
+    def _forget(self, job):
+        with self._lock:
+            self._served.pop(job.key, None)
+
+    # -- building ---------------------------------------------------------------------
+    def node_chains(self) -> list[list[float]]:
+        return chains(self.nodes, self.cfg.chains)
