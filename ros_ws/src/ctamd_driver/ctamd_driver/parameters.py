@@ -87,8 +87,11 @@ SCHEMA = Schema('driver', (
     Param('landing_allowance_s', 1.0e-3, "time budgeted for bounce and latch after a plan's end (dwell check)",
           unit='s', lo=0.0, hi=0.1),
     Param('start_enabled', True, 'run valve events from the start'),
-    Param('plans.deadband_rpm', 50.0, 're-plan when the speed command moves more than this', unit='rpm', lo=0.0),
-    Param('plans.deadband_frac', 0.02, '... or this fraction of it', lo=0.0, hi=1.0),
+    Param('plans.deadband_rpm', 2.0, 're-plan unless a plan made for [speed, speed + deadband] is kept; the '
+          'deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2)',
+          unit='rpm', lo=0.0),
+    Param('plans.deadband_frac', 0.001, '... or this fraction of it (0.1 %: a plan made for a speed that much '
+          'above costs < 1 % more ohmic loss than the exact one, docs/nodes.md)', lo=0.0, hi=1.0),
     Param('plans.request_timeout', 60.0, 'a plan request without answer fails after (wall clock)', unit='s',
           lo=1e-3),
     Param('plans.retry_min', 0.5, 'first retry after a failed request', unit='s', lo=1e-3),

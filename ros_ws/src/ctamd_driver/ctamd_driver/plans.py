@@ -327,9 +327,13 @@ class ReplanPolicy:
     """Which (kind, direction, rpm) plans to ask for, and when (no I/O here).
 
     - target speed: the latest valid engine-speed command (or the measured
-      speed if higher), re-requested when it moves more than the deadband
-      (max(deadband_rpm, deadband_frac·rpm)) from what the store has or what
-      is in flight;
+      speed if higher).  The plan used at a speed is the covering one (the
+      slowest made for a speed >= it), so a plan is wanted for the target
+      unless the store has one made for a speed in [target, target + deadband]
+      (deadband = max(deadband_rpm, deadband_frac·rpm), sized so such a plan
+      costs < 1 % above the exact one: docs/nodes.md).  It is asked for at
+      target + deadband/2, so it serves every speed within ±deadband/2 of the
+      target (speed noise does not re-plan at every step);
     - one request in flight per (kind, direction); a request without an answer
       within ``request_timeout`` (s) counts as failed;
     - after a failure, retry with exponential backoff (retry_min .. retry_max s);
@@ -338,7 +342,7 @@ class ReplanPolicy:
     ``now`` is any monotonic clock in seconds, supplied by the caller.
     """
 
-    def __init__(self, store: PlanStore, deadband_rpm=50.0, deadband_frac=0.02, request_timeout=5.0,
+    def __init__(self, store: PlanStore, deadband_rpm=2.0, deadband_frac=0.001, request_timeout=5.0,
                  retry_min=0.5, retry_max=8.0, prefetch_rpm=(6000.0,), kinds=KINDS):
         self.store = store
         self.deadband_rpm, self.deadband_frac = float(deadband_rpm), float(deadband_frac)
@@ -360,7 +364,12 @@ class ReplanPolicy:
         self.target_rpm = float(rpm)
 
     def _have(self, key, rpm):
-        return any(abs(p.engine_speed_rpm - rpm) <= self.deadband(rpm) for p in self.store.plans(*key))
+        """A plan the store would use at rpm that is close enough: made for [rpm, rpm + deadband]."""
+        return any(rpm <= p.engine_speed_rpm <= rpm + self.deadband(rpm) for p in self.store.plans(*key))
+
+    def request_speed(self, rpm):
+        """The speed to plan for when the target is rpm: covers it, with half the deadband to spare."""
+        return rpm + 0.5 * self.deadband(rpm)
 
     def due(self, now, available=True) -> list[tuple[str, str, float]]:
         """Requests to send now: (kind, direction, rpm).  Marks them in flight."""
@@ -375,7 +384,7 @@ class ReplanPolicy:
                 continue
             want = None
             if self.target_rpm is not None and not self._have(key, self.target_rpm):
-                want = self.target_rpm      # the commanded speed first
+                want = self.request_speed(self.target_rpm)      # the commanded speed first
             else:
                 for r in self.prefetch:
                     if (key, r) not in self._prefetched:

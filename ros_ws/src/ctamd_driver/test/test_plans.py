@@ -156,6 +156,28 @@ def test_store_keeps_fastest_when_full(actuator, drive, limits):
     assert speeds == [3000.0, 4000.0, 6000.0]
 
 
+def test_replan_policy_asks_for_a_plan_covering_the_speed_within_the_deadband(actuator, drive, limits):
+    """The default deadband: 0.1 % of the speed (>= 2 rpm), asked for at speed + half of it."""
+    s = PlanStore(actuator, drive, limits, dt=50e-6)
+    pol = ReplanPolicy(s, prefetch_rpm=(), kinds=('intake',))
+    assert pol.deadband(5000.0) == pytest.approx(5.0) and pol.deadband(1000.0) == 2.0
+    pol.set_target(5000.0)
+    reqs = pol.due(0.0)
+    assert sorted(reqs) == [('intake', 'close', 5002.5), ('intake', 'open', 5002.5)]
+    for d in ('open', 'close'):
+        s.add(quintic_plan('intake', d, 5002.5))
+        pol.answered('intake', d, 5002.5, True, 0.1)
+    for rpm in (4997.6, 5000.0, 5002.5):          # ± deadband/2 around the target: the same plan serves
+        pol.set_target(rpm)
+        assert pol.due(1.0) == [], rpm
+        assert s.covering('intake', 'open', rpm).engine_speed_rpm == 5002.5
+    pol.set_target(5003.0)                          # the plan no longer covers the speed
+    assert len(pol.due(2.0)) == 2
+    pol.inflight.clear()
+    pol.set_target(4990.0)                          # covered, but more than the deadband below the plan
+    assert len(pol.due(3.0)) == 2
+
+
 def test_replan_policy_deadband_inflight_backoff(actuator, drive, limits):
     s = PlanStore(actuator, drive, limits, dt=50e-6)
     pol = ReplanPolicy(s, deadband_rpm=50, deadband_frac=0.02, request_timeout=2.0, retry_min=1.0,
@@ -166,21 +188,24 @@ def test_replan_policy_deadband_inflight_backoff(actuator, drive, limits):
     for d in ('open', 'close'):
         s.add(quintic_plan('intake', d, 6000.0))
         pol.answered('intake', d, 6000.0, True, 0.2)
-    pol.set_target(1500.0)
-    assert sorted(pol.due(0.3)) == [('intake', 'close', 1500.0), ('intake', 'open', 1500.0)]
-    pol.answered('intake', 'open', 1500.0, False, 0.4)    # planner error → backoff 1 s
+    pol.set_target(1500.0)        # asked for at speed + deadband/2 (50 rpm)
+    assert sorted(pol.due(0.3)) == [('intake', 'close', 1525.0), ('intake', 'open', 1525.0)]
+    pol.answered('intake', 'open', 1525.0, False, 0.4)    # planner error → backoff 1 s
     assert pol.due(0.5) == []
-    assert pol.due(1.5) == [('intake', 'open', 1500.0)]
+    assert pol.due(1.5) == [('intake', 'open', 1525.0)]
     # timeout counts as failure: the close request from t=0.3 expires at 2.3
     assert pol.due(2.4) == []
     assert pol.failures == 2
     for d in ('open', 'close'):
-        s.add(quintic_plan('intake', d, 1500.0, T=8e-3))
-        pol.answered('intake', d, 1500.0, True, 3.0)
+        s.add(quintic_plan('intake', d, 1525.0, T=8e-3))
+        pol.answered('intake', d, 1525.0, True, 3.0)
     pol.inflight.clear()
-    pol.set_target(1530.0)        # inside the deadband (50 rpm): no new request
+    pol.set_target(1480.0)        # the 1525 plan covers it and is within the deadband (50 rpm): no request
     assert pol.due(10.0) == []
-    pol.set_target(1600.0)
+    pol.set_target(1530.0)        # above the plan: it does not cover the speed, ask at speed + deadband/2
+    assert sorted(pol.due(10.0)) == [('intake', 'close', 1555.0), ('intake', 'open', 1555.0)]
+    pol.inflight.clear()
+    pol.set_target(1400.0)        # covered by 1525, but 125 rpm above: a plan closer to the speed
     assert len(pol.due(10.0)) == 2
     # planner unavailable: nothing is sent
     pol.inflight.clear()
