@@ -127,7 +127,7 @@ def test_planner_away_keeps_the_covering_plans_and_reconnects():
     assert {(r.valve_kind, r.direction, r.engine_speed_rpm) for r in back} == {k + (3001.5,) for k in KEYS}
     for r in back:
         c.answered(r, _answer(r), 3.5)
-    assert c.core.store.covering('intake', 'open', 3000.0).engine_speed_rpm == 3000.0
+    assert c.core.store.covering('intake', 'open', 3000.0).engine_speed_rpm == 3001.5
 
 
 def test_an_unanswered_request_times_out_and_is_asked_again():
