@@ -135,12 +135,24 @@ class PlanCache:
         self._mem: dict[str, dict[str, Entry]] = {}     # family → rpm tag → entry
         self._scanned: set[str] = set()
         self.errors: list[str] = []                      # unreadable files seen (for logs)
+        self._family_memo: dict[tuple, str] = {}          # (problem at a unit speed, method) → family
         if self.dir is not None:
             self.dir.mkdir(parents=True, exist_ok=True)
 
     # -- keys -------------------------------------------------------------------
+    FAMILY_MEMO = 1024
+
     def family(self, prob: Problem, method: str) -> str:
-        return family_key(prob, method, self.version)
+        # the key hashes the model's digest (a JSON dump, ~0.3 ms): remembered per problem, whatever
+        # its speed (a served request needs the families of several speeds)
+        k = (prob.replace(rpm=1.0), method)
+        fam = self._family_memo.get(k)
+        if fam is None:
+            fam = family_key(prob, method, self.version)
+            if len(self._family_memo) >= self.FAMILY_MEMO:
+                self._family_memo.clear()
+            self._family_memo[k] = fam
+        return fam
 
     def key(self, prob: Problem, method: str) -> str:
         return f'{self.family(prob, method)}/{rpm_tag(prob.rpm)}'

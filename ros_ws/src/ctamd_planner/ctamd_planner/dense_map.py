@@ -29,6 +29,7 @@ service's ``gap`` seam for the collocation yardstick; NaN while neither exists).
 """
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import time
@@ -41,7 +42,7 @@ from .cache import Entry, rpm_tag
 from .errors import PlannerError
 from .optimiser import BernsteinShape, nelder_mead
 from .phase_plane import PhaseGrid, Problem
-from .plan import Plan, plan_from_profile
+from .plan import plan_from_profile
 from .scheduler import Guard, GuardedGrid
 from .solvers import Solved
 from .verify import profile_ok
@@ -93,12 +94,50 @@ def interpolation_weight(lo: float, hi: float, rpm: float) -> float:
     return (1.0 / lo - 1.0 / rpm) / (1.0 / lo - 1.0 / hi)
 
 
-def evaluate_x(prob: Problem, x) -> tuple[np.ndarray, object]:
-    """(current, profile) of Nelder–Mead parameters x at ``prob``'s speed (profile None: stalls)."""
-    x = np.asarray(x, dtype=float)
-    shape = BernsteinShape(PhaseGrid(prob), (x.size - 1) // 2)
-    cur, a, prof = shape.current(x)
-    return cur, (prof if a >= 0 else None)
+class Shapes:
+    """PhaseGrid and BernsteinShape of a problem at any speed without building them again (~3 ms).
+
+    The angle grid, torque maps and shape basis do not depend on the engine speed; of
+    PhaseGrid's fields only the problem and its two time limits do (PhaseGrid.__init__):
+    a copy of the problem's grid with those replaced is that speed's grid
+    (test_dense_map checks it evaluates as a fresh one).
+    """
+
+    MEMO = 64
+    PASSES = 10
+
+    def __init__(self):
+        self._base: dict[tuple, tuple] = {}
+
+    def at(self, prob: Problem, degree: int) -> BernsteinShape:
+        k = (prob.replace(rpm=1.0), degree)
+        base = self._base.get(k)
+        if base is None:
+            g = PhaseGrid(prob)
+            base = (g, BernsteinShape(g, degree))
+            if len(self._base) >= self.MEMO:
+                self._base.clear()
+            self._base[k] = base
+        g = copy.copy(base[0])
+        g.prob = prob
+        g.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
+        g.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
+        shape = copy.copy(base[1])
+        shape.g = g
+        # converge the brake scale's fixed point (the optimiser's 3 passes leave an interpolated
+        # shape up to 1 % off the planned far-hump speed; the loop stops once converged)
+        shape.passes = self.PASSES
+        return shape
+
+
+def degree_of(x) -> int:
+    return (np.asarray(x).size - 1) // 2
+
+
+def evaluate_x(shape: BernsteinShape, x):
+    """The profile of Nelder–Mead parameters x on ``shape``'s problem (None: would need a second sign)."""
+    _, a, prof = shape.current(np.asarray(x, dtype=float))
+    return prof if a >= 0 else None
 
 
 class DenseMap:
@@ -111,7 +150,7 @@ class DenseMap:
     """
 
     MEMO = 256
-    LEAN_STEPS = 4
+    LEAN = (0.0, 1 / 64, 1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2)
 
     def __init__(self, svc, config: MapConfig, submit: Callable | None = None,
                  on_polished: Callable | None = None, cancel: threading.Event | None = None):
@@ -120,6 +159,7 @@ class DenseMap:
         self.on_polished = on_polished or (lambda job, solved: None)
         self.cancel = cancel
         self.nodes = np.array(config.nodes())
+        self.shapes = Shapes()
         self._served: dict[str, Solved] = {}     # job key → in-between plan served (until polished)
         self._lock = threading.Lock()
         self.stats = {'interpolated': 0, 'nearest': 0, 'covering': 0, 'polished': 0, 'polish_failed': 0}
@@ -184,12 +224,13 @@ class DenseMap:
             return None, None
         w = interpolation_weight(lo, hi, prob.rpm)
         what = f'interpolated between the map nodes {lo:g} and {hi:g} rpm'
-        # Where the time limit binds, a shape a little short of it would fail at this speed:
-        # lean the weight towards the faster node's shape until the plan passes (or give up).
-        for k in range(self.LEAN_STEPS):
-            wk = w + (1.0 - w) * k / self.LEAN_STEPS
+        # Where the time limit binds, a shape a little short of it fails at this speed: lean the
+        # weight towards the faster node's shape, in steps growing from 1/64 of the way, until the
+        # plan passes (the loss grows with the lean: the first that passes is the one to serve).
+        for f in self.LEAN:
+            wk = w + (1.0 - w) * f
             x = (1.0 - wk) * e_lo.x + wk * e_hi.x
-            s = self._from_x(prob, x, what if k == 0 else f'{what}, leaning {100 * (wk - w):.0f} % to {hi:g}')
+            s = self._from_x(prob, x, what if f == 0 else f'{what}, leaning {100 * f:.3g} % to {hi:g}')
             if s is not None:
                 self.stats['interpolated'] += 1
                 return s, x
@@ -214,13 +255,14 @@ class DenseMap:
         return None, None
 
     def _from_x(self, prob: Problem, x, what: str) -> Solved | None:
-        cur, prof = evaluate_x(prob, x)
+        shape = self.shapes.at(prob, degree_of(x))
+        prof = evaluate_x(shape, x)
         if not profile_ok(prob, prof):
             return None
-        return self._solved(prob, PhaseGrid(prob), prof, what, 0, 0.0)
+        return self._solved(prob, shape.g, prof, what, 0, 0.0)
 
     def _from_current(self, prob, current, x, what, e: Entry) -> Solved | None:
-        g = PhaseGrid(prob)
+        g = self.shapes.at(prob, degree_of(x) if x is not None else 6).g
         if current.shape != g.theta.shape:
             return None
         prof = g.evaluate(current)
@@ -230,12 +272,9 @@ class DenseMap:
 
     def _solved(self, prob, g, prof, what, evaluations, wall_time) -> Solved:
         plan = plan_from_profile(METHOD, g, prof, evaluations=evaluations, wall_time=wall_time)
-        plan.reference_gap = self.reference_gap(prob, plan)
+        plan.reference_gap = self.svc.reference_gap(prob, prof.loss)
         plan.extra['map'] = what
         return Solved(plan, METHOD, True, what)
-
-    def reference_gap(self, prob: Problem, plan: Plan) -> float:
-        return self.svc.reference_gap(prob, plan)
 
     # -- polish -----------------------------------------------------------------------
     def _queue_polish(self, job, x0):

@@ -37,7 +37,6 @@ from .request import Job, PlanRequest, resolve
 from .scheduler import Guard
 from .solvers import SOLVERS, Solved
 from .solvers.runs import Runs
-from .plan import Plan
 from .phase_plane import Problem
 from .verify import Verifier, check_samples
 
@@ -95,11 +94,9 @@ class PlannerService:
                 self.stats['from_map'] += 1
         return s
 
-    def reference_gap(self, prob: Problem, plan: Plan) -> float:
-        """The plan's gap to the reference optimum at its speed; NaN while none is known."""
-        if math.isfinite(plan.reference_gap):
-            return float(plan.reference_gap)
-        loss = plan.metrics()['ohmic_loss']
+    def reference_gap(self, prob: Problem, loss: float) -> float:
+        """The gap of a plan of ohmic loss ``loss`` (J) to the reference optimum of ``prob``; NaN while
+        none is known."""
         ref = self.cache.get(prob, 'reference')
         if ref is not None and ref.status == 'ok' and ref.loss > 0:
             return float(loss / ref.loss - 1.0)
@@ -125,9 +122,9 @@ class PlannerService:
         plan = solved.plan
         samples = plan.sample(job.rate)
         check_samples(job.problem, samples, solved.method)
-        if not math.isfinite(plan.reference_gap) and self.gap is not None:
-            plan.reference_gap = self.reference_gap(job.problem, plan)
         m = plan.metrics()
+        if not math.isfinite(m['reference_gap']) and self.gap is not None:
+            plan.reference_gap = m['reference_gap'] = self.reference_gap(job.problem, m['ohmic_loss'])
         if solved.from_cache:
             m['solve_wall_time'] = 0.0
         prob = job.problem

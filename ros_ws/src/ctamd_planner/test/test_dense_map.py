@@ -162,10 +162,10 @@ def test_an_interpolated_shape_failing_at_the_speed_falls_back_in_order(service,
     real = dm.evaluate_x
     allowed = {'nodes': True}
 
-    def only_nodes(p, x):      # every shape but a node's own fails at the requested speed
+    def only_nodes(shape, x):      # every shape but a node's own fails at the requested speed
         if allowed['nodes'] and any(np.array_equal(x, v) for v in node_x.values()):
-            return real(p, x)
-        return real(p, x)[0], None
+            return real(shape, x)
+        return None
 
     monkeypatch.setattr(dm, 'evaluate_x', only_nodes)
     s = svc.instant(job(svc, 4800.0))   # nearer node 4750: slower than the speed needs, fails there
@@ -244,3 +244,22 @@ def test_concurrent_requests_and_polishes(built, tmp_path):
     assert errors == []
     assert len(results) == len(speeds)
     assert all(a == b and ok for a, b, ok in results)
+
+
+def test_a_grid_reused_at_another_speed_evaluates_as_a_fresh_one(built):
+    """Shapes copies one problem's PhaseGrid/BernsteinShape to other speeds: same profile as new ones."""
+    from ctamd_planner.optimiser import BernsteinShape
+    from ctamd_planner.phase_plane import PhaseGrid
+    svc, _ = make(built[0])
+    base = job(svc, 4750.0).problem
+    x = svc.map.node(base, 4750.0).x
+    shapes = dm.Shapes()
+    shapes.at(base, 6)
+    for rpm in (4600.0, 4900.0, 6000.0):
+        prob = base.replace(rpm=rpm)
+        reused = shapes.at(prob, 6)
+        fresh = BernsteinShape(PhaseGrid(prob), 6)
+        fresh.passes = reused.passes
+        a, b = dm.evaluate_x(reused, x), dm.evaluate_x(fresh, x)
+        assert a.loss == b.loss and a.t_5_95 == b.t_5_95 and a.violations == b.violations
+        assert np.array_equal(a.current, b.current)
