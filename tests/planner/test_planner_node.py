@@ -24,6 +24,7 @@ _R = PlanTrajectory.Response          # result codes as the generated type defin
 SUCCESS, INVALID, INFEASIBLE, SOLVER_FAILED, INTERNAL = (_R.SUCCESS, _R.INVALID_REQUEST, _R.INFEASIBLE,
                                                          _R.SOLVER_FAILED, _R.INTERNAL_ERROR)
 NAN, INF = float('nan'), float('inf')
+MAP = (3000.0, 3250.0)                # the node's map nodes
 
 
 @pytest.fixture(scope='module')
@@ -35,6 +36,9 @@ def planner(have_ros, presolved_cache, tmp_path_factory):
         'cache_dir': str(cache), 'speed_grid_rpm': list(GRID), 'max_evaluations': NODE_BUDGET,
         'presolve': True, 'sample_rate_hz': 0.0, 'reference_time_limit': REFERENCE_TIME_LIMIT,
         'executor_threads': 6, 'solver_threads': 2,
+        # a small dense map: 3000 rpm is pre-solved, 3250 is solved at start-up (continuation);
+        # the uncached speeds of the tests lie outside it (solved exactly, as before)
+        'map.min_rpm': MAP[0], 'map.max_rpm': MAP[1], 'map.step_rpm': MAP[1] - MAP[0],
     }, shared={'use_sim_time': True, 'control_rate_hz': CONTROL_RATE, 'model_file': ''})
     proc = NodeProcess([str(have_ros)], ros_env(domain), d / 'planner.log', ros_args=['--params-file', str(params)])
     proc.start()
@@ -274,10 +278,49 @@ def test_parameters_are_described_with_type_range_and_read_only(planner):
 
 
 def test_presolve_logged_progress(planner):
+    assert wait_for_map(planner)
     log = planner.proc.log()
-    assert f'presolve: {2 * len(GRID)} plans' in log
-    assert f'presolve done: {2 * len(GRID)}/{2 * len(GRID)} plans' in log
+    assert 'presolve: 4 plans (map of 2 nodes 3000..3250 rpm x 2 directions' in log
+    assert 'presolve done: 4/4 plans' in log
+    assert 'presolve 1/4: ' in log and '(nelder_mead, cached)' in log       # 3000 rpm: a pre-solved node
     assert 'Traceback' not in log
+
+
+def wait_for_map(planner, timeout=300.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if 'presolve done: ' in planner.proc.log():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_a_speed_between_map_nodes_is_served_at_once_then_polished(planner):
+    """Once the map is built, a speed between its nodes gets a plan for exactly that speed from the
+    nodes (not the covering plan, not a solve), and its polish is published on the latched topic."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ctamd_interfaces.msg import ValveTrajectory
+    assert wait_for_map(planner), planner.proc.log()[-3000:]
+    c = planner.client
+    got = []
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = c.node.create_subscription(ValveTrajectory, 'planned_trajectory', got.append, qos)
+    try:
+        r = c.call(engine_speed_rpm=3111.0)
+        tr = check_trajectory(r, 3111.0)
+        assert r.from_cache and 'interpolated between the map nodes 3000 and 3250 rpm' in r.message, r.message
+        assert 'covering' not in r.message
+        assert tr.metrics.evaluations == 0 and tr.metrics.solve_wall_time == 0.0    # no solve ran for it
+        # the polish: a Nelder–Mead at exactly 3111 rpm, published when done
+        assert c.spin_until(lambda: any(m.engine_speed_rpm == 3111.0 and m.metrics.evaluations > 0
+                                        for m in got), 300.0), planner.proc.log()[-3000:]
+    finally:
+        c.node.destroy_subscription(sub)
+    again = c.call(engine_speed_rpm=3111.0)
+    check_trajectory(again, 3111.0)
+    assert again.from_cache and 'interpolated' not in again.message and again.trajectory.metrics.evaluations > 0
 
 
 def test_sigint_while_solving_exits_cleanly(planner):
