@@ -57,6 +57,7 @@ class MapConfig:
     step_rpm: float = 250.0            # node spacing (docs/nodes.md: interpolation within 1 % of exact)
     polish: bool = True                # queue a polish of every served in-between speed
     polish_evaluations: int = 1500     # Nelder–Mead budget of one polish
+    max_polishes: int = 4              # polishes queued at once (a speed ramp asks for many speeds)
     chains: int = 2                    # continuation chains per direction (one per solve worker)
 
     def __post_init__(self):
@@ -64,8 +65,8 @@ class MapConfig:
             raise ValueError(f'map needs 0 < min_rpm < max_rpm, got {self.min_rpm!r}, {self.max_rpm!r}')
         if not (self.step_rpm > 0 and math.isfinite(self.step_rpm)):
             raise ValueError(f'map step_rpm must be > 0, got {self.step_rpm!r}')
-        if int(self.polish_evaluations) < 10 or int(self.chains) < 1:
-            raise ValueError('map polish_evaluations must be >= 10 and chains >= 1')
+        if int(self.polish_evaluations) < 10 or int(self.chains) < 1 or int(self.max_polishes) < 1:
+            raise ValueError('map polish_evaluations must be >= 10, chains and max_polishes >= 1')
 
     def nodes(self) -> tuple[float, ...]:
         n = int(math.floor((self.max_rpm - self.min_rpm) / self.step_rpm + 1e-9))
@@ -162,7 +163,9 @@ class DenseMap:
         self.shapes = Shapes()
         self._served: dict[str, Solved] = {}     # job key → in-between plan served (until polished)
         self._lock = threading.Lock()
-        self.stats = {'interpolated': 0, 'nearest': 0, 'covering': 0, 'polished': 0, 'polish_failed': 0}
+        self._polishing: set[str] = set()         # job keys whose polish is queued or running
+        self.stats = {'interpolated': 0, 'nearest': 0, 'covering': 0, 'polished': 0, 'polish_failed': 0,
+                      'polish_skipped': 0}
 
     # -- nodes ------------------------------------------------------------------------
     def bracket(self, rpm: float) -> tuple[float, float]:
@@ -280,10 +283,21 @@ class DenseMap:
     def _queue_polish(self, job, x0):
         if not self.cfg.polish or self.submit is None or x0 is None:
             return
+        with self._lock:
+            if job.key in self._polishing:
+                return
+            if len(self._polishing) >= self.cfg.max_polishes:
+                # the engine moved on (a ramp): this speed keeps its served plan; asked again, it is
+                # polished then (it is dropped from the served memo so that re-queues the polish)
+                self.stats['polish_skipped'] += 1
+                self._served.pop(job.key, None)
+                return
+            self._polishing.add(job.key)
         try:
             self.submit(f'polish:{job.key}', lambda: self._polish_logged(job, x0))
         except PlannerError:
-            pass                      # shutting down: the served plan stays
+            with self._lock:
+                self._polishing.discard(job.key)     # shutting down: the served plan stays
 
     def _polish_logged(self, job, x0):
         try:
@@ -292,6 +306,9 @@ class DenseMap:
             self.svc.log(f'polish of {job.describe()}: {e}')
         except Exception as e:  # noqa: BLE001 - a background polish never takes the node down
             self.svc.log(f'polish of {job.describe()} failed: {type(e).__name__}: {e}')
+        finally:
+            with self._lock:
+                self._polishing.discard(job.key)
         self._forget(job)
         return None
 

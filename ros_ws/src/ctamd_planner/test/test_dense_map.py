@@ -56,9 +56,8 @@ class Inline:
         self.calls.append((key, fn))
 
     def run(self):
-        out = [fn() for _, fn in self.calls]
-        self.calls.clear()
-        return out
+        calls, self.calls = self.calls, []
+        return [fn() for _, fn in calls]
 
 
 @pytest.fixture(scope='module')
@@ -263,3 +262,17 @@ def test_a_grid_reused_at_another_speed_evaluates_as_a_fresh_one(built):
         a, b = dm.evaluate_x(reused, x), dm.evaluate_x(fresh, x)
         assert a.loss == b.loss and a.t_5_95 == b.t_5_95 and a.violations == b.violations
         assert np.array_equal(a.current, b.current)
+
+
+def test_polishes_queued_at_once_are_capped(service):
+    """A speed ramp asks for many speeds: beyond max_polishes the served plan stays unpolished, and
+    is polished when asked for again once the queue has room."""
+    svc, _ = service
+    svc.map.cfg = MapConfig(**{**svc.map.cfg.__dict__, 'max_polishes': 2})
+    served = [svc.instant(job(svc, r)) for r in (4760.0, 4770.0, 4780.0)]
+    assert all(s is not None for s in served)
+    assert [k for k, _ in svc.map.submit.calls] == [f'polish:{job(svc, r).key}' for r in (4760.0, 4770.0)]
+    assert svc.map.stats['polish_skipped'] == 1
+    svc.map.submit.run()
+    svc.instant(job(svc, 4780.0))
+    assert [k for k, _ in svc.map.submit.calls] == [f'polish:{job(svc, 4780.0).key}']
