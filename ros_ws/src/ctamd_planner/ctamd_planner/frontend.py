@@ -150,9 +150,8 @@ class PlannerFrontEnd:
     def _publish(self, served: Served):
         job = served.job
         pair = (job.valve_kind, job.direction)
-        # the plan object too: a polish replaces an in-between plan of the same key (a cached plan is
-        # one object: the verifier and the map remember them)
-        ident = (job.key, job.rate, served.solved.method, job.valve_kind, id(served.solved.plan))
+        # the note too: a polish replaces the in-between plan of the same key (notes say which)
+        ident = (job.key, job.rate, served.solved.method, job.valve_kind, served.solved.note)
         with self._publish_lock:
             if self._last_published.get(pair) == ident:
                 return                       # the same plan again: already the latest of this pair
