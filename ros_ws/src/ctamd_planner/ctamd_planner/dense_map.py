@@ -12,9 +12,10 @@ as built.
 
 Between nodes (``DenseMap.serve``)
 ----------------------------------
-1. the shape parameters x of the two neighbouring nodes, interpolated in
-   speed, evaluated at the REQUESTED speed (that evaluation is the
-   re-verification: every limit at that speed);
+1. the shape parameters x of the two neighbouring solved speeds (nodes, and
+   speeds polished before), interpolated in 1/rpm, evaluated at the REQUESTED
+   speed (that evaluation is the re-verification: every limit at that speed),
+   leaning towards the faster one where a time limit binds;
 2. if that fails a limit: the nearer node's x, evaluated at the requested speed;
 3. if that fails too, or a neighbour is missing (map not built yet): the
    covering rule, the plan of the slowest solved speed >= the request (its
@@ -218,13 +219,25 @@ class DenseMap:
         self._queue_polish(job, x0)
         return s
 
+    def neighbours(self, prob: Problem) -> tuple[Entry | None, Entry | None]:
+        """The nearest solved speeds below and above prob.rpm: the map's nodes, and every other ok
+        Nelder–Mead entry (polished speeds: the map grows denser where the engine runs)."""
+        lo = hi = None
+        tag = rpm_tag(prob.rpm)
+        for e in self.svc.cache.entries(prob, METHOD):
+            if e.status != 'ok' or e.x is None or rpm_tag(e.rpm) == tag:
+                continue
+            if e.rpm < prob.rpm:
+                lo = e                     # entries come sorted by speed: the last below is the nearest
+            elif hi is None:
+                hi = e
+        return lo, hi
+
     def _between(self, prob: Problem):
-        lo, hi = self.bracket(prob.rpm)
-        if not lo <= prob.rpm <= hi:
-            return None, None
-        e_lo, e_hi = self.node(prob, lo), self.node(prob, hi)
+        e_lo, e_hi = self.neighbours(prob)
         if e_lo is None or e_hi is None or e_lo.x.shape != e_hi.x.shape:
             return None, None
+        lo, hi = e_lo.rpm, e_hi.rpm
         w = interpolation_weight(lo, hi, prob.rpm)
         what = f'interpolated between the map nodes {lo:g} and {hi:g} rpm'
         # Where the time limit binds, a shape a little short of it fails at this speed: lean the

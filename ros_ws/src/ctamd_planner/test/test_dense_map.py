@@ -276,3 +276,14 @@ def test_polishes_queued_at_once_are_capped(service):
     svc.map.submit.run()
     svc.instant(job(svc, 4780.0))
     assert [k for k, _ in svc.map.submit.calls] == [f'polish:{job(svc, 4780.0).key}']
+
+
+def test_polished_speeds_become_nodes(service):
+    svc, _ = service
+    j = job(svc, 4870.0)
+    svc.instant(j)
+    svc.map.submit.run()                       # 4870 polished: an entry of its own
+    s = svc.instant(job(svc, 4900.0))
+    assert 'interpolated between the map nodes 4870 and 5000 rpm' in s.note, s.note
+    s = svc.instant(job(svc, 4800.0))
+    assert 'interpolated between the map nodes 4750 and 4870 rpm' in s.note, s.note
