@@ -5,6 +5,12 @@
     python scripts/bench_planner.py                          # default grid, NM budget 15000
     python scripts/bench_planner.py --grid 6000 --uncached 3
     python scripts/bench_planner.py --max-evaluations 3000 --skip-latency --json out.json
+    python scripts/bench_planner.py map                      # the dense map: build, interpolation, deadband
+    python scripts/bench_planner.py latency --cache-dir D    # served latency of 1000 random speeds (map in D)
+
+Mode ``map`` (see main_map) builds the dense plan map cold as the node does and
+measures it; mode ``latency`` times the in-process serving of random speeds
+from a built map.
 
 Table (direction --direction, default opening; the model of --model-file or
 ctamd_model's defaults): ohmic loss of the cubic baseline, of Nelder–Mead and
@@ -202,7 +208,185 @@ def print_latency(lat):
     print(f'  node exit code after SIGINT: {lat.get("node_exit")}')
 
 
+# -- the dense map ----------------------------------------------------------------------------
+def map_service(cache_dir, map_cfg, budget, suite=None, log=None):
+    from ctamd_planner.scheduler import SolveScheduler
+    cfg = ServiceConfig(max_evaluations=budget, reference_time_limit=60.0, solve_time_limit=36000.0)
+    svc = PlannerService(suite, PlanCache(cache_dir), cfg, log=log or (lambda m: None), map_config=map_cfg)
+    return svc, SolveScheduler(svc, workers=map_cfg.chains)
+
+
+class _Log:
+    def __init__(self, quiet=False):
+        self.quiet = quiet
+
+    def info(self, msg, **kw):
+        if not self.quiet:
+            print(f'[planner] {msg}', flush=True)
+
+    warning = error = info
+
+
+def build_map(svc, sched, quiet=False):
+    """Build the map as the node's presolve does; wall time in s."""
+    from ctamd_planner.frontend import FrontEndConfig, PlannerFrontEnd
+    fe = PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=True), _Log(quiet))
+    t0 = time.perf_counter()
+    fe.presolve()
+    return time.perf_counter() - t0
+
+
+def exact_loss(svc, job, x0, budget):
+    """A Nelder–Mead at exactly this speed from x0 (the yardstick of one served plan)."""
+    from ctamd_planner.optimiser import nelder_mead
+    from ctamd_planner.phase_plane import PhaseGrid
+    r = nelder_mead(PhaseGrid(job.problem), x0=x0, max_evaluations=budget)
+    return r.profile.loss if r.profile is not None and r.profile.feasible else math.nan, r.x
+
+
+def interpolation_rows(svc, directions, fractions=(0.25, 0.5, 0.75), budget=6000):
+    """At fractions between every two neighbouring nodes: the served (in-between) plan's loss and
+    the loss of a Nelder–Mead at that exact speed warm-started from it (and from the nodes)."""
+    dense = svc.map
+    rows = []
+    for d in directions:
+        for lo, hi in zip(dense.nodes[:-1], dense.nodes[1:]):
+            for f in fractions:
+                rpm = round(lo + f * (hi - lo), 1)
+                job = svc.resolve(PlanRequest(rpm, 'intake', d))
+                s = dense.serve(job)
+                if s is None:
+                    rows.append({'rpm': rpm, 'direction': d, 'served': math.nan, 'note': 'nothing served'})
+                    continue
+                served = s.plan.metrics()['ohmic_loss']
+                x0 = dense.node(job.problem, hi).x
+                ex, _ = exact_loss(svc, job, x0, budget)
+                rows.append({'rpm': rpm, 'direction': d, 'served': served, 'exact': ex,
+                             'ratio': served / ex if ex > 0 else math.nan, 'note': s.note})
+    return rows
+
+
+def deadband_rows(svc, speeds, fractions, budget=6000):
+    """Loss of the exact plan for n run at n·(1 − f) (the valve motion of a plan does not depend on
+    the engine speed) over the exact plan for n·(1 − f): what a plan made for a speed above costs."""
+    dense = svc.map
+    rows = []
+    for n in speeds:
+        job = svc.resolve(PlanRequest(n, 'intake', 'open'))
+        ln, xn = exact_loss(svc, job, dense.node(job.problem, dense.bracket(n)[1]).x, budget)
+        for f in fractions:
+            lower = svc.resolve(PlanRequest(n * (1 - f), 'intake', 'open'))
+            ll, _ = exact_loss(svc, lower, xn, budget)
+            rows.append({'rpm': n, 'frac': f, 'loss_n': ln, 'loss_lower': ll, 'ratio': ln / ll if ll > 0 else math.nan})
+    return rows
+
+
+def serve_latency(svc, n, lo, hi, seed=1):
+    """Wall time of answering n random speeds (both directions) from the map: resolve, the map's
+    in-between plan (or the cache), sampling and the final check, as the node's callback does."""
+    import random
+    rng = random.Random(seed)
+    times, kinds = [], {}
+    for _ in range(n):
+        req = PlanRequest(round(rng.uniform(lo, hi), 2), 'intake', rng.choice(('open', 'close')))
+        t0 = time.perf_counter()
+        job = svc.resolve(req)
+        s = svc.instant(job)
+        if s is None:
+            raise SystemExit(f'nothing served at {req.engine_speed_rpm:g} rpm {req.direction}: is the map built?')
+        svc.serve(job, s)
+        times.append(time.perf_counter() - t0)
+        k = s.note.split(' between')[0].split(' (')[0] if s.note else 'exact'
+        kinds[k] = kinds.get(k, 0) + 1
+    return times, kinds
+
+
+def main_map(argv):
+    """Modes map and latency: build the dense map as the node does (cold in a fresh cache folder, or
+    what --cache-dir holds), then (map) the served in-between plans against exact-speed solves and
+    the loss of a plan run below its speed (the driver's deadband), or (latency) served latency."""
+    from ctamd_planner.dense_map import MapConfig
+    ap = argparse.ArgumentParser(prog='bench_planner.py map', description=main_map.__doc__)
+    ap.add_argument('mode', choices=('map', 'latency'))
+    ap.add_argument('--min-rpm', type=float, default=500.0)
+    ap.add_argument('--max-rpm', type=float, default=7000.0)
+    ap.add_argument('--step-rpm', type=float, default=250.0)
+    ap.add_argument('--workers', type=int, default=2, help='solve workers = continuation chains per direction')
+    ap.add_argument('--max-evaluations', type=int, default=15000, help='Nelder–Mead budget of a node')
+    ap.add_argument('--exact-evaluations', type=int, default=6000,
+                    help='budget of the exact-speed Nelder–Mead each served plan is compared with')
+    ap.add_argument('--cache-dir', default='', help='cache folder (default: a fresh temporary one: a cold build)')
+    ap.add_argument('--requests', type=int, default=1000, help='random speeds timed (latency)')
+    ap.add_argument('--directions', nargs='+', default=['open', 'close'])
+    ap.add_argument('--deadband-speeds', type=float, nargs='*', default=[3000.0, 4000.0, 5000.0, 6000.0, 7000.0])
+    ap.add_argument('--deadband-fractions', type=float, nargs='*', default=[0.001, 0.002, 0.005, 0.01, 0.02])
+    ap.add_argument('--refine', action='store_true',
+                    help='polish the midpoint of every node interval first (halves the spacing with polishes); '
+                         'then measure at 1/4 and 3/4 of each interval (the new intervals\' midpoints)')
+    ap.add_argument('--quiet', action='store_true', help="no planner log lines")
+    ap.add_argument('--json', help='write the rows here')
+    a = ap.parse_args(argv)
+    cache_dir = a.cache_dir or tempfile.mkdtemp(prefix='ctamd_bench_map_')
+    mc = MapConfig(a.min_rpm, a.max_rpm, a.step_rpm, polish=False, chains=a.workers)
+    svc, sched = map_service(cache_dir, mc, a.max_evaluations,
+                             log=None if a.quiet else (lambda m: print(f'[planner] {m}', flush=True)))
+    out = {}
+    try:
+        wall = build_map(svc, sched, a.quiet)
+    finally:
+        sched.shutdown()
+    nodes = len(svc.map.nodes)
+    print(f'\ndense map {a.min_rpm:g}..{a.max_rpm:g} rpm every {a.step_rpm:g} rpm: {nodes} nodes x 2 directions, '
+          f'built in {wall:.1f} s ({a.workers} workers; cache {cache_dir}; {"warm" if a.cache_dir else "cold"})')
+    out['build_wall'] = wall
+    if a.mode == 'latency':
+        svc.serve(svc.resolve(PlanRequest(a.min_rpm, 'intake', 'open')), svc.instant(svc.resolve(
+            PlanRequest(a.min_rpm, 'intake', 'open'))))       # warm-up (imports, first allocations)
+        times, kinds = serve_latency(svc, a.requests, a.min_rpm, a.max_rpm)
+        print(f'served latency of {len(times)} random speeds in [{a.min_rpm:g}, {a.max_rpm:g}] rpm (in-process: '
+              f'resolve + map + sampling + final check): median {1e3 * statistics.median(times):.2f} ms, '
+              f'p99 {1e3 * pct(times, 99):.2f} ms, max {1e3 * max(times):.2f} ms')
+        print('  served as: ' + ', '.join(f'{k} {v}' for k, v in sorted(kinds.items())))
+        out['latency'] = times
+    else:
+        fractions = (0.25, 0.5, 0.75)
+        if a.refine:
+            t0 = time.perf_counter()
+            for d in a.directions:
+                for lo, hi in zip(svc.map.nodes[:-1], svc.map.nodes[1:]):
+                    job = svc.resolve(PlanRequest(0.5 * (lo + hi), 'intake', d))
+                    s = svc.map.serve(job)
+                    if s is not None and svc.cache.get(job.problem, 'nelder_mead') is None:
+                        svc.map.polish(job, s.plan.extra['x'])
+            print(f'refined: midpoints polished in {time.perf_counter() - t0:.1f} s')
+            fractions = (0.25, 0.75)
+        rows = interpolation_rows(svc, a.directions, fractions, budget=a.exact_evaluations)
+        print('\nserved in-between plan vs a Nelder–Mead at that exact speed (warm-started from the upper node):')
+        print(f'{"dir":>5} {"rpm":>7} {"served J":>10} {"exact J":>10} {"ratio":>7}  served as')
+        for r in rows:
+            print(f'{r["direction"]:>5} {r["rpm"]:7.1f} {r["served"]:10.5g} {r.get("exact", math.nan):10.5g} '
+                  f'{r.get("ratio", math.nan):7.4f}  {r["note"]}')
+        ratios = [r['ratio'] for r in rows if math.isfinite(r.get('ratio', math.nan))]
+        if ratios:
+            worst = max(rows, key=lambda r: r.get('ratio', -1))
+            print(f'worst served/exact loss ratio {max(ratios):.4f} ({worst["direction"]} {worst["rpm"]:g} rpm), '
+                  f'median {statistics.median(ratios):.4f}, {sum(x > 1.01 for x in ratios)}/{len(ratios)} above 1.01')
+        db = deadband_rows(svc, a.deadband_speeds, a.deadband_fractions, budget=a.exact_evaluations)
+        print('\ndeadband: the plan for n rpm run at n(1-f) (what the covering plan costs) over the exact plan '
+              'there (opening):')
+        print(f'{"rpm":>7} ' + ' '.join(f'{f:>8g}' for f in a.deadband_fractions))
+        for n in a.deadband_speeds:
+            print(f'{n:7.0f} ' + ' '.join(f'{r["ratio"]:8.4f}' for r in db if r['rpm'] == n))
+        out.update(rows=rows, deadband=db)
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1, default=float))
+    return 0
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in ('map', 'latency'):
+        return main_map(argv)
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--grid', type=float, nargs='+', default=[1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0])
     ap.add_argument('--direction', choices=('open', 'close'), default='open')

@@ -60,7 +60,7 @@ driver:
     start_enabled: true              # run valve events from the start
     plans:
       deadband_rpm: 2.0              # re-plan unless a plan made for [speed, speed + deadband] is kept; the deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2) [rpm] (≥ 0.0)
-      deadband_frac: 0.001           # ... or this fraction of it (0.1 %: a plan made for a speed that much above costs < 1 % more ohmic loss than the exact one, docs/nodes.md) (0.0 … 1.0)
+      deadband_frac: 0.0005          # ... or this fraction of it (0.05 %: a plan made for a speed that much above costs < 1 % more ohmic loss than the exact one, docs/nodes.md) (0.0 … 1.0)
       request_timeout: 60.0          # a plan request without answer fails after (wall clock) [s] (≥ 0.001)
       retry_min: 0.5                 # first retry after a failed request [s] (≥ 0.001)
       retry_max: 8.0                 # longest retry backoff [s] (≥ 0.001)

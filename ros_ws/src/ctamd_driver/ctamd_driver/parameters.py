@@ -90,7 +90,7 @@ SCHEMA = Schema('driver', (
     Param('plans.deadband_rpm', 2.0, 're-plan unless a plan made for [speed, speed + deadband] is kept; the '
           'deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2)',
           unit='rpm', lo=0.0),
-    Param('plans.deadband_frac', 0.001, '... or this fraction of it (0.1 %: a plan made for a speed that much '
+    Param('plans.deadband_frac', 0.0005, '... or this fraction of it (0.05 %: a plan made for a speed that much '
           'above costs < 1 % more ohmic loss than the exact one, docs/nodes.md)', lo=0.0, hi=1.0),
     Param('plans.request_timeout', 60.0, 'a plan request without answer fails after (wall clock)', unit='s',
           lo=1e-3),

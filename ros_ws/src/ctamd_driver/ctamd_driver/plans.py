@@ -342,7 +342,7 @@ class ReplanPolicy:
     ``now`` is any monotonic clock in seconds, supplied by the caller.
     """
 
-    def __init__(self, store: PlanStore, deadband_rpm=2.0, deadband_frac=0.001, request_timeout=5.0,
+    def __init__(self, store: PlanStore, deadband_rpm=2.0, deadband_frac=0.0005, request_timeout=5.0,
                  retry_min=0.5, retry_max=8.0, prefetch_rpm=(6000.0,), kinds=KINDS):
         self.store = store
         self.deadband_rpm, self.deadband_frac = float(deadband_rpm), float(deadband_frac)

@@ -56,8 +56,8 @@ def test_requests_wait_for_the_valves_and_take_an_early_speed_command():
     c.attach(DriverCore(NAMES))
     reqs = c.tick(0.0, True)
     assert c.core.speed_command == 3000.0
-    # asked for at the speed + half the deadband (0.1 % of 3000 rpm): it covers 2998.5 .. 3001.5 rpm
-    assert {(r.valve_kind, r.direction) for r in reqs} == KEYS and {r.engine_speed_rpm for r in reqs} == {3001.5}
+    # asked for at the speed + half the deadband (2 rpm at 3000 rpm): it covers 2999 .. 3001 rpm
+    assert {(r.valve_kind, r.direction) for r in reqs} == KEYS and {r.engine_speed_rpm for r in reqs} == {3001.0}
     assert log.pop() == [('info', 'planner available')]
     assert c.stats['plan_requests'] == 4
 
@@ -124,10 +124,10 @@ def test_planner_away_keeps_the_covering_plans_and_reconnects():
     assert c.tick(2.0, False) == [] and log.pop() == []           # said once
     back = c.tick(3.0, True)
     assert log.pop() == [('info', 'planner available')]
-    assert {(r.valve_kind, r.direction, r.engine_speed_rpm) for r in back} == {k + (3001.5,) for k in KEYS}
+    assert {(r.valve_kind, r.direction, r.engine_speed_rpm) for r in back} == {k + (3001.0,) for k in KEYS}
     for r in back:
         c.answered(r, _answer(r), 3.5)
-    assert c.core.store.covering('intake', 'open', 3000.0).engine_speed_rpm == 3001.5
+    assert c.core.store.covering('intake', 'open', 3000.0).engine_speed_rpm == 3001.0
 
 
 def test_an_unanswered_request_times_out_and_is_asked_again():

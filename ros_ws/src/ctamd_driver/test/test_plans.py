@@ -157,21 +157,21 @@ def test_store_keeps_fastest_when_full(actuator, drive, limits):
 
 
 def test_replan_policy_asks_for_a_plan_covering_the_speed_within_the_deadband(actuator, drive, limits):
-    """The default deadband: 0.1 % of the speed (>= 2 rpm), asked for at speed + half of it."""
+    """The default deadband: 0.05 % of the speed (>= 2 rpm), asked for at speed + half of it."""
     s = PlanStore(actuator, drive, limits, dt=50e-6)
     pol = ReplanPolicy(s, prefetch_rpm=(), kinds=('intake',))
-    assert pol.deadband(5000.0) == pytest.approx(5.0) and pol.deadband(1000.0) == 2.0
+    assert pol.deadband(5000.0) == pytest.approx(2.5) and pol.deadband(1000.0) == 2.0
     pol.set_target(5000.0)
     reqs = pol.due(0.0)
-    assert sorted(reqs) == [('intake', 'close', 5002.5), ('intake', 'open', 5002.5)]
+    assert sorted(reqs) == [('intake', 'close', 5001.25), ('intake', 'open', 5001.25)]
     for d in ('open', 'close'):
-        s.add(quintic_plan('intake', d, 5002.5))
-        pol.answered('intake', d, 5002.5, True, 0.1)
-    for rpm in (4997.6, 5000.0, 5002.5):          # ± deadband/2 around the target: the same plan serves
+        s.add(quintic_plan('intake', d, 5001.25))
+        pol.answered('intake', d, 5001.25, True, 0.1)
+    for rpm in (4998.8, 5000.0, 5001.25):         # ± deadband/2 around the target: the same plan serves
         pol.set_target(rpm)
         assert pol.due(1.0) == [], rpm
-        assert s.covering('intake', 'open', rpm).engine_speed_rpm == 5002.5
-    pol.set_target(5003.0)                          # the plan no longer covers the speed
+        assert s.covering('intake', 'open', rpm).engine_speed_rpm == 5001.25
+    pol.set_target(5001.5)                          # the plan no longer covers the speed
     assert len(pol.due(2.0)) == 2
     pol.inflight.clear()
     pol.set_target(4990.0)                          # covered, but more than the deadband below the plan

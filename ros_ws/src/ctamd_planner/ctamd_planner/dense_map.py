@@ -216,6 +216,7 @@ class DenseMap:
             if len(self._served) > self.MEMO:
                 self._served.clear()
             self._served[job.key] = s
+        s.plan.extra['x'] = x0               # the served shape's parameters (the polish starts there)
         self._queue_polish(job, x0)
         return s
 
