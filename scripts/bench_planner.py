@@ -351,6 +351,7 @@ def main_map(argv):
     else:
         fractions = (0.25, 0.5, 0.75)
         if a.refine:
+            svc.map.cancel = None          # the build's scheduler is shut down; polish here, in this thread
             t0 = time.perf_counter()
             for d in a.directions:
                 for lo, hi in zip(svc.map.nodes[:-1], svc.map.nodes[1:]):

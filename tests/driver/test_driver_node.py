@@ -42,7 +42,9 @@ def _planner_argv():
     if not exe:
         pytest.skip('ctamd_planner planner_node is not installed')
     return [exe, '--ros-args', '-r', '__node:=planner',
-            *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE)})], 'planner_node'
+            *ros_args({'speed_grid_rpm': [1500.0, 3000.0, 6000.0], 'cache_dir': str(PLANNER_CACHE),
+                       # the dense map over the grid only (4500 solved at start): in-between speeds at once
+                       'map.min_rpm': 1500.0, 'map.max_rpm': 6000.0, 'map.step_rpm': 1500.0})], 'planner_node'
 
 
 @pytest.mark.timeout(1200)

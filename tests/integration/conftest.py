@@ -36,7 +36,9 @@ def plan_cache():
 def engine_yaml(tmp_path_factory, plan_cache):
     """The shipped engine YAML with a small speed grid and the session's plan cache."""
     doc = yaml.safe_load(default_params_file().read_text())
-    doc['planner']['ros__parameters'].update(speed_grid_rpm=list(GRID), cache_dir=str(plan_cache))
+    doc['planner']['ros__parameters'].update(speed_grid_rpm=list(GRID), cache_dir=str(plan_cache),
+                                             # the dense map over the grid only (4500 rpm solved at start)
+                                             map={'min_rpm': min(GRID), 'max_rpm': max(GRID), 'step_rpm': 1500.0})
     doc['driver']['ros__parameters']['plans']['prefetch_rpm'] = list(GRID)
     # Wall-clock watchdogs far above any stall a loaded CI machine causes: the runs are in
     # lock-step simulated time, so a slow host must only make them slower, never different.

@@ -43,7 +43,8 @@ def ros_domain():
 def engine_yaml(tmp_path_factory):
     """The shipped YAML with one speed and a kept plan cache (start-up presolves 2 baseline plans)."""
     doc = yaml.safe_load(default_params_file().read_text())
-    doc['planner']['ros__parameters'].update(speed_grid_rpm=[6000.0], cache_dir=str(planner_cache('robustness')))
+    doc['planner']['ros__parameters'].update(speed_grid_rpm=[6000.0], cache_dir=str(planner_cache('robustness')),
+                                             map={'enabled': False})   # baseline plans: no map to build
     doc['driver']['ros__parameters']['plans']['prefetch_rpm'] = [6000.0]
     doc['sim']['ros__parameters']['watchdog_timeout'] = WATCHDOG_S
     doc['driver']['ros__parameters'].setdefault('supervisor', {})['stale_timeout_s'] = WATCHDOG_S
