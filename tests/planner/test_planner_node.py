@@ -36,7 +36,8 @@ def planner(have_ros, presolved_cache, tmp_path_factory):
         'cache_dir': str(cache), 'speed_grid_rpm': list(GRID), 'max_evaluations': NODE_BUDGET,
         'presolve': True, 'sample_rate_hz': 0.0, 'reference_time_limit': REFERENCE_TIME_LIMIT,
         'executor_threads': 6, 'solver_threads': 2,
-        # a small dense map: 3000 rpm is pre-solved, 3250 is solved at start-up (continuation);
+        # a small dense map: 3000 rpm is pre-solved, 3250 is solved at start-up (continuation), 3125
+        # polished into a node (the second pass);
         # the uncached speeds of the tests lie outside it (solved exactly, as before)
         'map.min_rpm': MAP[0], 'map.max_rpm': MAP[1], 'map.step_rpm': MAP[1] - MAP[0],
     }, shared={'use_sim_time': True, 'control_rate_hz': CONTROL_RATE, 'model_file': ''})
@@ -280,9 +281,9 @@ def test_parameters_are_described_with_type_range_and_read_only(planner):
 def test_presolve_logged_progress(planner):
     assert wait_for_map(planner)
     log = planner.proc.log()
-    assert 'presolve: 4 plans (map of 2 nodes 3000..3250 rpm x 2 directions' in log
-    assert 'presolve done: 4/4 plans' in log
-    assert 'presolve 1/4: ' in log and '(nelder_mead, cached)' in log       # 3000 rpm: a pre-solved node
+    assert 'presolve: 6 plans (map of 2 nodes 3000..3250 rpm + 1 midpoint polished x 2 directions' in log
+    assert 'presolve done: 6/6 plans' in log
+    assert 'presolve 1/6: ' in log and '(nelder_mead, cached)' in log       # 3000 rpm: a pre-solved node
     assert 'Traceback' not in log
 
 
@@ -310,7 +311,7 @@ def test_a_speed_between_map_nodes_is_served_at_once_then_polished(planner):
     try:
         r = c.call(engine_speed_rpm=3111.0)
         tr = check_trajectory(r, 3111.0)
-        assert r.from_cache and 'interpolated between the map nodes 3000 and 3250 rpm' in r.message, r.message
+        assert r.from_cache and 'interpolated between the map nodes 3000 and 3125 rpm' in r.message, r.message
         assert 'covering' not in r.message
         assert tr.metrics.evaluations == 0 and tr.metrics.solve_wall_time == 0.0    # no solve ran for it
         # the polish: a Nelder–Mead at exactly 3111 rpm, published when done

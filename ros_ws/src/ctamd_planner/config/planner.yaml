@@ -18,6 +18,7 @@ planner:
       step_rpm: 250.0                       # map node spacing (interpolation between nodes stays within 1 % of the exact plan's loss: docs/nodes.md) [rpm] (10.0 … 10000.0)
       polish: true                          # polish every in-between speed served: a short warm-started Nelder–Mead at that speed, cached and published on planned_trajectory
       polish_evaluations: 1500              # Nelder–Mead evaluation budget of one polish (10 … 1000000)
+      refine: true                          # after the nodes, polish every interval midpoint into a node too (the spacing halved for ~1/4 of the build time)
       max_polishes: 4                       # polishes queued at once (beyond: the served plan stays until asked again) (1 … 1000)
     cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
     method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'baseline')

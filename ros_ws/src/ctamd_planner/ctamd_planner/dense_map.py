@@ -40,7 +40,7 @@ from typing import Callable
 import numpy as np
 
 from .cache import Entry, rpm_tag
-from .errors import PlannerError
+from .errors import PlannerError, SolverFailed
 from .optimiser import BernsteinShape, nelder_mead
 from .phase_plane import PhaseGrid, Problem
 from .plan import plan_from_profile
@@ -59,6 +59,7 @@ class MapConfig:
     polish: bool = True                # queue a polish of every served in-between speed
     polish_evaluations: int = 1500     # Nelder–Mead budget of one polish
     max_polishes: int = 4              # polishes queued at once (a speed ramp asks for many speeds)
+    refine: bool = True                # build: polish every interval's midpoint into a node too
     chains: int = 2                    # continuation chains per direction (one per solve worker)
 
     def __post_init__(self):
@@ -326,7 +327,18 @@ class DenseMap:
         self._forget(job)
         return None
 
-    def polish(self, job, x0) -> Solved | None:
+    def refine(self, job) -> Solved:
+        """The map's second pass: the speed of ``job`` (between two nodes) polished into a node of its
+        own, from its in-between plan; not published.  SolverFailed if no feasible plan results."""
+        s, x0 = self._between(job.problem)
+        if s is None:
+            s, x0 = self._covering(job.problem)
+        out = self.polish(job, x0, publish=False) if s is not None else None
+        if out is None:
+            raise SolverFailed(f'no map node around {job.rpm:g} rpm gave a feasible polish')
+        return out
+
+    def polish(self, job, x0, publish: bool = True) -> Solved | None:
         """A short warm-started Nelder–Mead at the exact speed; its entry replaces the served plan
         (and goes to ``on_polished``).  None if it found no feasible plan (the served one stays)."""
         prob = job.problem
@@ -357,7 +369,8 @@ class DenseMap:
                                            f'{time.monotonic() - t0:.1f} s)')
         self.svc.log(f'polish {job.describe()}: {e.loss:.4g} J, {e.evaluations} evaluations, '
                      f'{time.monotonic() - t0:.1f} s')
-        self.on_polished(job, s)
+        if publish:
+            self.on_polished(job, s)
         return s
 
     def _forget(self, job):

@@ -192,25 +192,53 @@ class PlannerFrontEnd:
         except PlannerError as e:
             log.error(f'presolve: {e}')
             return
-        n = sum(len(c) for c in chains)
+        dense = self.svc.map if self.uses_map() else None
+        refine = []
+        if dense is not None and dense.cfg.refine:
+            # the second pass: every interval's midpoint polished into a node of its own
+            mids = [0.5 * (a + b) for a, b in zip(dense.nodes[:-1], dense.nodes[1:])]
+            refine = [self.svc.grid_jobs(c, (d,)) for d in DIRECTIONS for c in
+                      (mids[k::dense.cfg.chains] for k in range(dense.cfg.chains))]
+            what += f' + {len(mids)} midpoint{"s" if len(mids) != 1 else ""} polished'
+        n = sum(len(c) for c in chains) + sum(len(c) for c in refine)
         log.info(f'presolve: {n} plans ({what} x {len(DIRECTIONS)} directions, method {self.svc.cfg.method}'
                  f'{f", {len(chains)} chains" if len(chains) > 1 else ""})')
         count = {'i': 0, 'ok': 0}
-        if len(chains) == 1:
-            self._chain(chains[0], n, count)
-        else:
-            # one thread per chain: each waits on its own solves, the pool runs as many as it has workers
-            threads = [threading.Thread(target=self._chain, args=(c, n, count), name=f'planner-map-{k}',
-                                        daemon=True) for k, c in enumerate(chains)]
-            for th in threads:
-                th.start()
-            for th in threads:
-                th.join()
+        self._run_chains(chains, n, count, self._solve_now)
+        if refine and not self.sched.cancel.is_set():
+            self._run_chains(refine, n, count, self._refine_now)
         if self.sched.cancel.is_set():
             return
         log.info(f'presolve done: {count["ok"]}/{n} plans in {time.monotonic() - t0:.1f} s')
 
-    def _chain(self, jobs, n, count):
+    def _run_chains(self, chains, n, count, run):
+        if len(chains) == 1:
+            self._chain(chains[0], n, count, run)
+            return
+        # one thread per chain: each waits on its own solves, the pool runs as many as it has workers
+        threads = [threading.Thread(target=self._chain, args=(c, n, count, run), name=f'planner-map-{k}',
+                                    daemon=True) for k, c in enumerate(chains)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+
+    def _solve_now(self, job):
+        """(solved, cached): the cache's answer, else a solve in the pool."""
+        s = self.svc.lookup(job)
+        if s is not None:
+            return s, True
+        fut, _ = self.sched.submit(job)
+        return fut.result(), False
+
+    def _refine_now(self, job):
+        s = self.svc.lookup(job)
+        if s is not None:
+            return s, True
+        fut, _ = self.sched.submit_call(f'polish:{job.key}', lambda: self.svc.map.refine(job))
+        return fut.result(), False
+
+    def _chain(self, jobs, n, count, run):
         """Solve jobs in order (each warm-starts from the nearest solved speed: the previous one)."""
         log = self.log
 
@@ -225,11 +253,7 @@ class PlannerFrontEnd:
                 return
             t1 = time.monotonic()
             try:
-                s = self.svc.lookup(job)
-                cached = s is not None
-                if s is None:
-                    fut, _ = self.sched.submit(job)
-                    s = fut.result()
+                s, cached = run(job)
                 m = s.plan.metrics()
                 log.info(f'presolve {tick(True)}/{n}: {job.direction} @ {job.rpm:g} rpm: {m["ohmic_loss"]:.4g} J, '
                          f'5-95 % {m["t_5_95"] * 1e3:.3f} ms ({s.method}, '

@@ -54,6 +54,8 @@ SCHEMA = Schema('planner', (
     Param('map.polish', True, 'polish every in-between speed served: a short warm-started Nelder–Mead at that '
           'speed, cached and published on planned_trajectory'),
     Param('map.polish_evaluations', 1500, 'Nelder–Mead evaluation budget of one polish', lo=10, hi=1000000),
+    Param('map.refine', True, 'after the nodes, polish every interval midpoint into a node too (the spacing '
+          'halved for ~1/4 of the build time)'),
     Param('map.max_polishes', 4, 'polishes queued at once (beyond: the served plan stays until asked again)',
           lo=1, hi=1000),
     Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
@@ -108,7 +110,8 @@ def map_config(cfg: dict) -> MapConfig | None:
         return None
     return MapConfig(min_rpm=cfg['map.min_rpm'], max_rpm=cfg['map.max_rpm'], step_rpm=cfg['map.step_rpm'],
                      polish=cfg['map.polish'], polish_evaluations=cfg['map.polish_evaluations'],
-                     max_polishes=cfg['map.max_polishes'], chains=cfg['solver_threads'])
+                     max_polishes=cfg['map.max_polishes'], refine=cfg['map.refine'],
+                     chains=cfg['solver_threads'])
 
 
 def cache_dir(cfg: dict, default: Path) -> Path:

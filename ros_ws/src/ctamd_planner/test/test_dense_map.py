@@ -22,7 +22,7 @@ from ctamd_planner.verify import check_samples
 
 BUDGET = 2500
 NODES = (4500.0, 4750.0, 5000.0)
-MAP = MapConfig(min_rpm=4500.0, max_rpm=5000.0, step_rpm=250.0, polish_evaluations=300, chains=1)
+MAP = MapConfig(min_rpm=4500.0, max_rpm=5000.0, step_rpm=250.0, polish_evaluations=300, chains=1, refine=False)
 
 
 class Log(list):
@@ -215,7 +215,7 @@ def test_the_polish_replaces_the_entry_and_is_handed_on(service):
 
 def test_concurrent_requests_and_polishes(built, tmp_path):
     d = shutil.copytree(built[0], tmp_path / 'cache')
-    svc, log = make(d, MapConfig(4500.0, 5000.0, 250.0, polish_evaluations=60, chains=1))
+    svc, log = make(d, MapConfig(4500.0, 5000.0, 250.0, polish_evaluations=60, chains=1, refine=False))
     sched = SolveScheduler(svc, workers=2)
     fe = PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=False), log)
     rng = random.Random(7)
@@ -287,3 +287,25 @@ def test_polished_speeds_become_nodes(service):
     assert 'interpolated between the map nodes 4870 and 5000 rpm' in s.note, s.note
     s = svc.instant(job(svc, 4800.0))
     assert 'interpolated between the map nodes 4750 and 4870 rpm' in s.note, s.note
+
+
+def test_the_second_pass_polishes_the_midpoints_into_nodes(built, tmp_path):
+    d = shutil.copytree(built[0], tmp_path / 'cache')
+    svc, log = make(d, MapConfig(4500.0, 5000.0, 250.0, polish_evaluations=100, chains=2))
+    published = []
+    sched = SolveScheduler(svc, workers=2)
+    fe = PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=True), log,
+                         publish=lambda pair, served: published.append(served))
+    try:
+        fe.presolve()
+    finally:
+        sched.shutdown()
+    text = log.text()
+    assert 'presolve: 10 plans (map of 3 nodes 4500..5000 rpm + 2 midpoints polished x 2 directions' in text
+    assert 'presolve done: 10/10 plans' in text and svc.stats['solves'] == 0     # the nodes were cached
+    for direction in ('open', 'close'):
+        prob = job(svc, 4625.0, direction).problem
+        assert {e.rpm for e in svc.cache.entries(prob, 'nelder_mead')} == {4500.0, 4625.0, 4750.0, 4875.0, 5000.0}
+    assert published == []                      # the build's polishes are not published
+    s = svc.instant(job(svc, 4700.0))
+    assert 'between the map nodes 4625 and 4750 rpm' in s.note
