@@ -143,7 +143,9 @@ def measure_latency(cache_dir, grid, budget, n_cached, n_uncached, direction, mo
     except FileNotFoundError as e:
         raise SystemExit(f'{e}: bash scripts/setup.sh')
     domain = free_domain()
-    args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=false', '-p', f'max_evaluations:={budget}',
+    # no dense map: the uncached speeds between the grid points are timed as the solves they are
+    args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=false', '-p', 'map.enabled:=false',
+            '-p', f'max_evaluations:={budget}',
             '-p', 'speed_grid_rpm:=[' + ','.join(f'{g:.1f}' for g in grid) + ']']
     if model_file:
         args += ['-p', f'model_file:={model_file}']
