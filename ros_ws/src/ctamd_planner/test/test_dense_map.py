@@ -208,7 +208,10 @@ def test_the_polish_replaces_the_entry_and_is_handed_on(service):
     (pj, ps), = got
     assert pj is j and not ps.from_cache and ps.plan.problem.rpm == 4870.0
     again = svc.instant(j)           # from now on the polished entry, no new polish
-    assert again is not first and again.plan.metrics()['ohmic_loss'] == pytest.approx(e.loss)
+    # a served plan is evaluated 16x finer than the optimiser's grid (its honest metrics): its loss is
+    # the entry's grid loss to well within 1 %, and no worse than the in-between plan it replaces
+    assert again is not first and again.plan.metrics()['ohmic_loss'] == pytest.approx(e.loss, rel=5e-3)
+    assert again.plan.metrics()['ohmic_loss'] <= first.plan.metrics()['ohmic_loss'] * (1 + 1e-9)
     assert svc.map.submit.calls == []
     assert any(m.startswith('polish nelder_mead intake/open @ 4870 rpm') for m in log)
 
