@@ -76,6 +76,7 @@ def supply_increment(drive: DriveParams, h, voltage, i0, i1):
     return h * bus_power(drive, voltage, 0.5 * (i1 + i0))
 
 
+@jitable
 def ohmic_increment(R, h, i0, i1):
     """∫R·I² dt over one step of length h while the current goes i0 → i1 (trapezoid), J."""
     return R * 0.5 * (i0 * i0 + i1 * i1) * h

@@ -78,3 +78,23 @@ if numba is not None:
         def impl(cond, a, b):
             return a if cond else b
         return impl
+
+
+def cummin(a):
+    """The running minimum of a 1-D array: np.minimum.accumulate in numpy code, a loop when
+    compiled (numba has no ufunc accumulate)."""
+    return np.minimum.accumulate(a)
+
+
+if numba is not None:
+    @overload(cummin, inline='always')
+    def _cummin_compiled(a):
+        def impl(a):
+            out = np.empty(a.shape[0])
+            m = np.inf
+            for i in range(a.shape[0]):
+                if a[i] < m:
+                    m = a[i]
+                out[i] = m
+            return out
+        return impl

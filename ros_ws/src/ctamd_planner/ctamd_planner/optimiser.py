@@ -42,151 +42,304 @@ import numpy as np
 from scipy.special import comb
 from scipy.optimize import minimize
 
+from ctamd_model import phase
+from ctamd_model.jit import FINGERPRINT, available, cummin, jitable, njit
+
 from .phase_plane import GAS_TOL, PhaseGrid, Profile
 
 PENALTY = 20.0        # J per unit of normalised violation (multipliers are ~1 J)
 STALL_SCORE = 50.0
 FINAL_GAS_PASSES = 40  # the gas fixed point of the final current (contracts by ~0.3 per pass)
+TAIL_DEGREE = 3        # the post-hump brake: Bernstein of this degree, zero at the contact
+
+# the shape's float pack
+(S_DEGREE, S_TAIL, S_SIGN, S_VHI, S_VLO, S_PASSES, S_START_MAX) = range(7)
+S_SIZE = 7
 
 
 def _bernstein(n, u):
     return np.stack([comb(n, k) * u ** k * (1.0 - u) ** (n - k) for k in range(n + 1)], axis=1)
 
 
+# -- the objective, once: numpy face for tests and diagnosis, compiled for the search -------------
+@jitable
+def slew_limit(m, omega, kf, dth, G, S):
+    """Limit the rise and fall of |I| to what the bus voltage allows (no loop in numpy code).
+
+    Along the path the magnitude m = σ·I may grow per interval by at most
+    (V⁺ − R·m − σ·k_f·θ̇)·|Δθ|/(L·ω) and shrink by (R·m + σ·k_f·θ̇ − V⁻)·Δt/L,
+    with ω the larger end speed of the interval from the previous pass
+    (the voltage check's own rule).  A one-sided slew limit from the
+    start is m_k = S_k + min_{j≤k}(m*_j − S_j) (S the cumulative step): a
+    running minimum; the fall is the same pass run backwards from the
+    contact, where the current is zero.
+    """
+    R, L = G[phase.G_RES], G[phase.G_L]
+    emf = S[S_SIGN] * kf * G[phase.G_D] * omega
+    om = np.maximum(omega[1:], omega[:-1])
+    dt = np.where(om > 0.0, np.abs(dth) / om, 0.0 * om)
+    up = np.maximum(S[S_VHI] - R * m[1:] - emf[1:], 0.0) * dt / L
+    dn = np.maximum(R * m[:-1] + emf[:-1] - S[S_VLO], 0.0) * dt / L
+    n = m.shape[0]
+    cs = np.zeros(n)
+    cs[1:] = np.cumsum(up)
+    m = cs + cummin(m - cs)
+    D = np.zeros(n)
+    D[:-1] = np.cumsum(dn[::-1])[::-1]                      # steps from k to the end
+    m = np.minimum(m, D + cummin((m - D)[::-1])[::-1])
+    return np.maximum(m, 0.0)
+
+
+@jitable
+def shape_parts(x, B1, B2, Bt, S):
+    """(first-half magnitude, unit-scale pre-hump brake, post-hump brake, far-hump speed factor)."""
+    n, nt = int(S[S_DEGREE]), int(S[S_TAIL])
+    # The value at the contact (the start current) is bounded by what the coil can carry
+    # before the contact lets go: cap·q²/(1 + q²) < cap.
+    q = x[n] ** 2
+    w1 = np.zeros(n + 1)
+    w1[:n] = x[:n] ** 2
+    w1[n] = S[S_START_MAX] * q / (1.0 + q)
+    w2 = np.zeros(n + 1)
+    w2[:n] = x[n + 1:2 * n + 1] ** 2
+    c = np.zeros(nt + 1)
+    c[:nt] = x[2 * n + 2:2 * n + 2 + nt] ** 2
+    return np.dot(B1, w1), np.dot(B2, w2), np.dot(Bt, c), 1.0 + x[2 * n + 1] ** 2
+
+
+@jitable
+def shape_current(x, B1, B2, Bt, kf, U, dth, G, S):
+    """(current, brake scale a, ω², ω, t, dt, external torque, ok); ok False: a < 0 (the first half
+    alone overshoots the far-hump energy)."""
+    sg = S[S_SIGN]
+    gas = G[phase.G_GAS] > 0.0
+    ifar = int(G[phase.G_IFAR])
+    m1, m2, m3, fv = shape_parts(x, B1, B2, Bt, S)
+    w1 = phase.cumwork(kf * sg * m1, dth)[ifar]
+    w2 = phase.cumwork(kf * sg * m2, dth)[ifar]
+    # the brake scale gives ω(θ_far) = fv·ω_min in closed form (the work is linear in it)
+    om_t = fv * G[phase.G_VHUMP] / G[phase.G_R_ARM]
+    e_far = 0.5 * G[phase.G_J] * om_t * om_t + U[ifar] - U[0]
+    ext = np.zeros(kf.shape[0])
+    need = e_far
+    a = (need - w1) / w2 if w2 != 0.0 else -1.0
+    cur = sg * m1
+    if a < 0.0:
+        z = np.zeros(kf.shape[0])
+        return cur, a, z, z, z, z[1:], ext, False
+    # The passes only need the speed along the path (and the time, for the gas force).
+    om2, omega, t, dt = phase.motion(sg * (m1 + a * m2 + m3), ext, kf, U, dth, G)
+    if gas:
+        # the gas work at the first times, counted in the scale before the first limited
+        # pass: braking for the far-hump energy without it stalls the valve short of the hump
+        ext = phase.gas_torque(t, G)
+        need = e_far - phase.cumwork(ext, dth)[ifar]
+        a = (need - w1) / w2
+        if a < 0.0:
+            z = np.zeros(kf.shape[0])
+            return cur, a, z, z, z, z[1:], ext, False
+    # Fixed point: slew-limit the shape with the last speed profile, then correct the brake
+    # scale for the work the limiter took away (and, with a gas force, for the gas work at the
+    # new times).  The passes go on through a stall: the slew limiter holds the current where
+    # ω = 0, and t = ∞ past a stall means no gas work there, so the next scale corrects it.
+    passes = int(S[S_PASSES]) * (4 if gas else 1)
+    moved = 0.0
+    for k in range(passes):
+        if gas and k > 0:
+            new = phase.gas_torque(t, G)
+            moved = np.max(np.abs(new - ext))
+            ext = new
+            need = e_far - phase.cumwork(ext, dth)[ifar]
+        cur = sg * slew_limit(m1 + a * m2 + m3, omega, kf, dth, G, S)
+        da = (need - phase.cumwork(kf * cur, dth)[ifar]) / w2
+        om2, omega, t, dt = phase.motion(cur, ext, kf, U, dth, G)
+        if abs(da) <= 1e-6 * max(a, 1e-3) and moved <= GAS_TOL:
+            break
+        a = max(a + da, 0.0)
+    if gas:
+        # the profile scored is the gas fixed point of THIS current (what re-verification computes)
+        for _ in range(FINAL_GAS_PASSES):
+            new = phase.gas_torque(t, G)
+            moved = np.max(np.abs(new - ext))
+            ext = new
+            om2, omega, t, dt = phase.motion(cur, ext, kf, U, dth, G)
+            if moved <= GAS_TOL:
+                break
+    return cur, a, om2, omega, t, dt, ext, True
+
+
+@jitable
+def shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S):
+    """Loss + exact penalty of the violations; a graded large value for a stall."""
+    cur, a, om2, omega, t, dt, ext, ok = shape_current(x, B1, B2, Bt, kf, U, dth, G, S)
+    if not ok:
+        e = min(-a, 1e3)
+        return STALL_SCORE + 10.0 * e / (1.0 + e)
+    if np.any(om2[1:] <= 0.0) or not t[t.shape[0] - 1] < np.inf:
+        ref = (G[phase.G_VHUMP] / G[phase.G_R_ARM]) ** 2
+        return STALL_SCORE + 10.0 + min(np.max((0.05 * ref - om2[1:]) / ref), 1e3)
+    base, v_r, v_l = phase.voltages(cur, omega, kf, dth, G, P)
+    v = phase.violations(cur, omega, t, v_r, v_l, G)
+    return phase.loss(cur, dt, G) + PENALTY * np.sum(np.maximum(v, 0.0))
+
+
+@jitable
+def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
+    """scipy's adaptive Nelder–Mead (the same moves, initial simplex and stopping rule), as a
+    loop that numba compiles with the score inlined: (best x, its score, evaluations)."""
+    n = x0.shape[0]
+    rho, chi, psi, sigma = 1.0, 1.0 + 2.0 / n, 0.75 - 1.0 / (2.0 * n), 1.0 - 1.0 / n
+    sim = np.empty((n + 1, n))
+    fs = np.empty(n + 1)
+    sim[0] = x0
+    for k in range(n):
+        y = x0.copy()
+        y[k] = 1.05 * y[k] if y[k] != 0.0 else 0.00025
+        sim[k + 1] = y
+    for k in range(n + 1):
+        fs[k] = shape_score(sim[k], B1, B2, Bt, kf, U, dth, G, P, S)
+    nfev = n + 1
+    while nfev < maxfev:
+        order = np.argsort(fs)
+        sim = sim[order]
+        fs = fs[order]
+        if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fs[0] - fs[1:])) <= fatol:
+            break
+        xbar = np.zeros(n)
+        for k in range(n):
+            xbar += sim[k]
+        xbar /= n
+        xr = (1.0 + rho) * xbar - rho * sim[n]
+        fxr = shape_score(xr, B1, B2, Bt, kf, U, dth, G, P, S)
+        nfev += 1
+        shrink = False
+        if fxr < fs[0]:
+            xe = (1.0 + rho * chi) * xbar - rho * chi * sim[n]
+            fxe = shape_score(xe, B1, B2, Bt, kf, U, dth, G, P, S)
+            nfev += 1
+            if fxe < fxr:
+                sim[n], fs[n] = xe, fxe
+            else:
+                sim[n], fs[n] = xr, fxr
+        elif fxr < fs[n - 1]:
+            sim[n], fs[n] = xr, fxr
+        elif fxr < fs[n]:
+            xc = (1.0 + psi * rho) * xbar - psi * rho * sim[n]
+            fxc = shape_score(xc, B1, B2, Bt, kf, U, dth, G, P, S)
+            nfev += 1
+            if fxc <= fxr:
+                sim[n], fs[n] = xc, fxc
+            else:
+                shrink = True
+        else:
+            xcc = (1.0 - psi) * xbar + psi * sim[n]
+            fxcc = shape_score(xcc, B1, B2, Bt, kf, U, dth, G, P, S)
+            nfev += 1
+            if fxcc < fs[n]:
+                sim[n], fs[n] = xcc, fxcc
+            else:
+                shrink = True
+        if shrink:
+            for j in range(1, n + 1):
+                sim[j] = sim[0] + sigma * (sim[j] - sim[0])
+                fs[j] = shape_score(sim[j], B1, B2, Bt, kf, U, dth, G, P, S)
+            nfev += n
+    k = np.argmin(fs)
+    return sim[k].copy(), fs[k], nfev
+
+
+def _build(fingerprint):
+    @njit(nogil=True, cache=True)
+    def score_c(x, B1, B2, Bt, kf, U, dth, G, P, S):
+        if fingerprint == 0:        # never: ties the cache to ctamd_model's source
+            return 0.0
+        return shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S)
+
+    @njit(nogil=True, cache=True)
+    def current_c(x, B1, B2, Bt, kf, U, dth, G, S):
+        if fingerprint == 0:
+            x = x * 1.0
+        return shape_current(x, B1, B2, Bt, kf, U, dth, G, S)
+
+    @njit(nogil=True, cache=True)
+    def nm_c(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
+        if fingerprint == 0:
+            maxfev = 0
+        return nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S)
+
+    return score_c, current_c, nm_c
+
+
+_score_c, _current_c, _nm_c = _build(FINGERPRINT) if available() else (None, None, None)
+
+
 class BernsteinShape:
     """The few-parameter current shape; see the module docstring."""
 
-    def __init__(self, grid: PhaseGrid, degree: int = 6):
+    def __init__(self, grid: PhaseGrid, degree: int = 6, compiled: bool = True):
         self.g = grid
         self.passes = 3
         self.degree = degree
+        self.compiled = compiled and _score_c is not None
         a = grid.a
         idx = np.arange(grid.s.size)
-        self.first = idx <= grid.i_mid
-        self.second = (idx > grid.i_mid) & grid.powered
+        first = idx <= grid.i_mid
+        second = (idx > grid.i_mid) & (idx <= grid.i_far)
+        tail = (idx > grid.i_far) & grid.powered
         u = np.clip((a.pole_pairs * grid.theta / np.radians(a.stop_deg)) ** 2, 0.0, 1.0)
         B = _bernstein(degree, u)
-        self.B1 = B * self.first[:, None]
-        self.B2 = B * self.second[:, None]
+        self.B1 = np.ascontiguousarray(B * first[:, None])
+        self.B2 = np.ascontiguousarray(B * second[:, None])
+        th_end, th_far = grid.theta[-1], grid.theta[grid.i_far]
+        st = np.clip((grid.theta - th_far) / (th_end - th_far), 0.0, 1.0)
+        self.Bt = np.ascontiguousarray(_bernstein(TAIL_DEGREE, st) * tail[:, None])
         self.sign = grid.prob.sign
-        self.n = 2 * degree + 1
+        self.n = 2 * degree + 2 + TAIL_DEGREE
+        S = np.zeros(S_SIZE)
+        S[S_DEGREE], S[S_TAIL], S[S_SIGN], S[S_PASSES] = degree, TAIL_DEGREE, self.sign, self.passes
+        S[S_VHI] = 0.97 * (-grid.vlo if self.sign < 0 else grid.vhi)
+        S[S_VLO] = 0.97 * (-grid.vhi if self.sign < 0 else grid.vlo)
+        S[S_START_MAX] = grid.start_current_max
+        self.S = S
+        self.kf = np.ascontiguousarray(grid.kf, dtype=float)
+        self.U = np.ascontiguousarray(grid.U, dtype=float)
+        self.dth = np.ascontiguousarray(grid.dth, dtype=float)
+        self.P = np.ascontiguousarray(grid.P, dtype=float)
+        self._check = getattr(grid, '_check', None)    # a GuardedGrid's cancel/deadline check
 
     def initial(self) -> np.ndarray:
-        """A generic start: a strong push off the contact, a mild brake."""
-        return np.full(self.n, 5.0)
-
-    def parts(self, x):
-        """Unlimited magnitudes: first-half current and unit-scale second-half current."""
-        x = np.asarray(x, dtype=float)
+        """A generic start: a strong push off the contact, a mild brake, a little hump excess."""
+        x = np.full(self.n, 5.0)
         n = self.degree
-        # The value at the contact (the start current) is bounded by what the
-        # coil can carry before the contact lets go: cap·q²/(1 + q²) < cap.
-        q = x[n] ** 2
-        w1 = np.append(x[:n] ** 2, self.g.start_current_max * q / (1.0 + q))
-        w2 = np.append(x[n + 1:] ** 2, 0.0)
-        m1 = self.B1 @ w1
-        m2 = self.B2 @ w2
-        m2[self.g.i_far:] = 0.0
-        return m1, m2
+        x[2 * n + 1] = 0.3
+        x[2 * n + 2:] = 1.0
+        return x
 
-    def slew_limit(self, m, omega):
-        """Limit the rise and fall of |I| to what the bus voltage allows (vectorised).
+    def _args(self, x):
+        return (np.ascontiguousarray(x, dtype=float), self.B1, self.B2, self.Bt, self.kf, self.U, self.dth)
 
-        Along the path the magnitude m = σ·I may grow per interval by at most
-        (V⁺ − R·m − σ·Kt·f_e·θ̇)·|Δθ|/(L·ω) and shrink by (R·m + σ·Kt·f_e·θ̇ − V⁻)·Δt/L,
-        with ω the larger end speed of the interval from the previous pass
-        (the voltage check's own rule).  A one-sided slew limit from the
-        start is m_k = S_k + min_{j≤k}(m*_j − S_j) (S the cumulative step): a
-        cumulative minimum, so it costs no Python loop; the fall is the same
-        pass run backwards from the far hump, where the current must be zero.
-        """
-        g, a = self.g, self.g.a
-        sg = self.sign
-        vhi = 0.97 * (-g.vlo if sg < 0 else g.vhi)
-        vlo = 0.97 * (-g.vhi if sg < 0 else g.vlo)
-        emf = sg * g.kf * g.d * omega
-        # the voltage check sees L·slope·ω at both ends of an interval: limit with the larger ω
-        om = np.maximum(omega[1:], omega[:-1])
-        dt = np.abs(g.dth) / np.where(om > 0, om, np.inf)
-        up = np.maximum(vhi - a.R * m[1:] - emf[1:], 0.0) * dt / a.L
-        dn = np.maximum(a.R * m[:-1] + emf[:-1] - vlo, 0.0) * dt / a.L
-        S = np.concatenate([[0.0], np.cumsum(up)])
-        m = S + np.minimum.accumulate(m - S)
-        D = np.concatenate([np.cumsum(dn[::-1])[::-1], [0.0]])   # steps from k to the end
-        m = np.minimum(m, D + np.minimum.accumulate((m - D)[::-1])[::-1])
-        return np.maximum(m, 0.0)
+    def score(self, x, compiled=None) -> float:
+        if self._check is not None:
+            self._check()
+        if self.compiled if compiled is None else compiled:
+            return float(_score_c(*self._args(x), self.g.G, self.P, self.S))
+        with np.errstate(divide='ignore', invalid='ignore'):
+            return float(shape_score(*self._args(x), self.g.G, self.P, self.S))
 
-    def current(self, x):
-        """(current on the grid, second-half scale a, Profile)."""
-        g = self.g
-        gas = g.prob.gas_force_peak > 0
-        m1, m2 = self.parts(x)
-        kw = g.kf * self.sign
-        w1 = g.cumwork(kw * m1)[g.i_far]
-        w2 = g.cumwork(kw * m2)[g.i_far]
-        # A gas force depends on time, which is not known yet: the first motion
-        # runs without it, the passes below converge the fixed point on t(θ).
-        ext = np.zeros_like(g.theta)
-        need = g.required_far_work(0.0)
-        a = (need - w1) / w2 if w2 != 0 else -1.0
-        if a < 0:
-            return self.sign * m1, a, None
-        # The passes only need the speed along the path (and the time, for the
-        # gas force): the full evaluation with voltages and metrics runs once, last.
-        om2, omega, t, dt = g.motion(self.sign * (m1 + a * m2), ext)
-        if gas:
-            # The gas work at the first times, counted in the scale before the
-            # first limited pass: braking for the far-hump energy without it
-            # stalls the valve short of the hump.
-            ext = g.ext_torque(t)
-            need = g.required_far_work(g.cumwork(ext)[g.i_far])
-            a = (need - w1) / w2
-            if a < 0:
-                return self.sign * m1, a, None
-        # Fixed point: slew-limit the shape with the last speed profile, then
-        # correct the brake scale for the work the limiter took away (and, with
-        # a gas force, for the gas work at the new times).  The passes go on
-        # through a stall: the slew limiter holds the current where ω = 0, and
-        # t = ∞ past a stall means no gas work there (it has decayed), so the
-        # next scale corrects it; the last profile decides.
-        passes = 4 * self.passes if gas else self.passes
-        moved = 0.0
-        for k in range(passes):
-            if gas and k:
-                new = g.ext_torque(t)
-                moved = float(np.max(np.abs(new - ext)))
-                ext = new
-                need = g.required_far_work(g.cumwork(ext)[g.i_far])
-            cur = self.sign * self.slew_limit(m1 + a * m2, omega)
-            da = (need - g.cumwork(g.kf * cur)[g.i_far]) / w2
-            om2, omega, t, dt = g.motion(cur, ext)
-            if abs(da) <= 1e-6 * max(a, 1e-3) and moved <= GAS_TOL:
-                break
-            a = max(a + da, 0.0)
-        if gas:
-            # The profile scored must be the gas fixed point of THIS current (what
-            # re-verification computes): converge it, whatever hump speed results.
-            for _ in range(FINAL_GAS_PASSES):
-                new = g.ext_torque(t)
-                moved = float(np.max(np.abs(new - ext)))
-                ext = new
-                om2, omega, t, dt = g.motion(cur, ext)
-                if moved <= GAS_TOL:
-                    break
-        prof = g.finish(cur, None, om2, omega, t, dt, ext)
-        return cur, a, prof
+    def current(self, x, compiled=None):
+        """(current on the grid, pre-hump brake scale a, Profile or None when a < 0)."""
+        if self.compiled if compiled is None else compiled:
+            cur, a, om2, omega, t, dt, ext, ok = _current_c(*self._args(x), self.g.G, self.S)
+        else:
+            with np.errstate(divide='ignore', invalid='ignore'):
+                cur, a, om2, omega, t, dt, ext, ok = shape_current(*self._args(x), self.g.G, self.S)
+        if not ok:
+            return cur, a, None
+        return cur, a, self.g.finish(cur, None, om2, omega, t, dt, ext)
 
 
 def score(shape: BernsteinShape, x) -> float:
-    cur, a, prof = shape.current(x)
-    if a < 0:   # the first half alone overshoots the hump energy: would need a second sign
-        return STALL_SCORE + 10.0 * min(-a, 1e3) / (1.0 + min(-a, 1e3))
-    if prof is None or prof.stalled:
-        om2 = prof.omega2 if prof is not None else shape.g.omega2_of(cur, 0.0)
-        return STALL_SCORE + 10.0 + min(shape.g.stall_margin(om2), 1e3)
-    pen = sum(max(0.0, v) for v in prof.violations.values())
-    pen += max(0.0, abs(prof.hump_velocity / shape.g.prob.hump_velocity - 1.0) - 1e-4)
-    return prof.loss + PENALTY * pen
+    return shape.score(x)
 
 
 @dataclass
@@ -231,17 +384,27 @@ def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int 
 
 
 def _search(shape: BernsteinShape, x, f, max_evaluations, tol, restart_evaluations):
-    """Restarted Nelder–Mead from x (score f); returns (x, f, evaluations, restarts)."""
+    """Restarted Nelder–Mead from x (score f); returns (x, f, evaluations, restarts).
+
+    Compiled: the whole Nelder–Mead run between restarts is one numba call (a cancel or a
+    deadline is checked between runs); without numba, scipy's with the numpy score."""
     n_eval = restarts = 0
     while n_eval < max_evaluations:
-        r = minimize(lambda z: score(shape, z), x, method='Nelder-Mead',
-                     options={'maxfev': min(restart_evaluations, max_evaluations - n_eval), 'xatol': 1e-7,
-                              'fatol': 1e-10, 'adaptive': True})
-        n_eval += r.nfev
+        budget = min(restart_evaluations, max_evaluations - n_eval)
+        if shape.compiled:
+            if shape._check is not None:
+                shape._check()
+            rx, rf, nfev = _nm_c(np.asarray(x, dtype=float), budget, 1e-7, 1e-10, *shape._args(x)[1:],
+                                 shape.g.G, shape.P, shape.S)
+        else:
+            r = minimize(shape.score, x, method='Nelder-Mead',
+                         options={'maxfev': budget, 'xatol': 1e-7, 'fatol': 1e-10, 'adaptive': True})
+            rx, rf, nfev = r.x, r.fun, r.nfev
+        n_eval += int(nfev)
         restarts += 1
-        improved = f - r.fun
-        if r.fun < f:
-            x, f = r.x, r.fun
+        improved = f - rf
+        if rf < f:
+            x, f = rx, float(rf)
         if improved < tol * max(abs(f), 1e-6) and restarts >= 2:
             break
     return x, f, n_eval, restarts

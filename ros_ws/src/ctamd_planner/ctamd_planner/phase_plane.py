@@ -44,9 +44,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctamd_model import (LIFT_LEVELS, SuiteParams, cogging_potential, landing_velocity, lift, ohmic_increment,
+from ctamd_model import (LIFT_LEVELS, SuiteParams, cogging_potential, landing_velocity, lift,
                          theta_m_from_lift, torque_factor, torque_maps)
-from ctamd_model import equations as eq
+from ctamd_model import phase
 
 from .errors import Infeasible, InvalidRequest
 
@@ -67,7 +67,7 @@ class Problem:
     hump_velocity: float = 0.12          # m/s, planned speed over the far hump
     gas_force_peak: float = 0.0          # N, opposing opening (exhaust/open only)
     gas_force_decay: float = 5.0e-4      # s
-    time_margin: float = 0.005           # plan to (1 − margin)·limit: a verified plan keeps slack
+    time_margin: float = 0.002           # plan to (1 − margin)·limit: 2× the driver's measured timing error
     precharge_time: float = 2.0e-5       # s, coil pre-charge allowed while the contact still holds
     n_grid: int = 480                    # phase-plane intervals over the powered stroke
 
@@ -239,39 +239,50 @@ class PhaseGrid:
         # bus can add in ``precharge_time`` (during which the valve moves negligibly).
         # The rise beyond that is limited by the voltage check like everywhere else.
         self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
+        self.G = self.pack()
+
+    def pack(self) -> np.ndarray:
+        """The float pack ctamd_model.phase reads (indices and limits of this grid)."""
+        G = np.zeros(phase.G_SIZE)
+        p, a = self.prob, self.a
+        G[phase.G_D] = self.d
+        G[phase.G_I5], G[phase.G_I95], G[phase.G_IFAR] = self.i5, self.i95, self.i_far
+        G[phase.G_T595], G[phase.G_TOTAL] = self.t595_lim, self.total_lim
+        G[phase.G_VLAND], G[phase.G_IMAX], G[phase.G_ISTART] = self.landing_max, self.imax, self.start_current_max
+        G[phase.G_VLO], G[phase.G_VHI], G[phase.G_VBUS] = self.vlo, self.vhi, self.vbus
+        G[phase.G_VHUMP], G[phase.G_R_ARM] = p.hump_velocity, a.r
+        G[phase.G_SIGN], G[phase.G_UNIPOLAR] = p.sign, float(p.suite.drive.unipolar)
+        G[phase.G_INV_J2], G[phase.G_J], G[phase.G_L], G[phase.G_RES] = 2.0 / a.J_eq, a.J_eq, a.L, a.R
+        G[phase.G_GAS], G[phase.G_INV_TAU] = p.gas_force_peak * a.r, 1.0 / p.gas_force_decay
+        return G
 
     # -- external torque ---------------------------------------------------
     def ext_torque(self, t):
-        p = self.prob
-        if p.gas_force_peak <= 0:
+        if self.prob.gas_force_peak <= 0:
             return np.zeros_like(self.theta)
-        return -p.gas_force_peak * np.exp(-np.asarray(t) / p.gas_force_decay) * self.a.r
+        return phase.gas_torque(np.asarray(t, dtype=float), self.G)
 
     def cumwork(self, torque):
-        """∫ torque dθ from the start, trapezoid on the grid (signed path)."""
+        """∫ torque dθ from the start, trapezoid on the grid (signed path); columns of a 2-D torque."""
         torque = np.asarray(torque, dtype=float)
-        dth = self.dth.reshape((-1,) + (1,) * (torque.ndim - 1))
-        w = np.zeros(torque.shape)
-        np.cumsum(0.5 * (torque[1:] + torque[:-1]) * dth, axis=0, out=w[1:])
-        return w
+        if torque.ndim == 1:
+            return phase.cumwork(torque, self.dth)
+        flat = torque.reshape(torque.shape[0], -1)
+        w = np.stack([phase.cumwork(np.ascontiguousarray(c), self.dth) for c in flat.T], axis=1)
+        return w.reshape(torque.shape)
 
     def times(self, omega):
-        om = omega[1:] + omega[:-1]
         with np.errstate(divide='ignore'):
-            dt = np.where(om > 0, 2.0 * np.abs(self.dth) / np.where(om > 0, om, 1.0), np.inf)
-        t = np.empty_like(self.theta)
-        t[0] = 0.0
-        np.cumsum(dt, out=t[1:])
-        return t, dt
+            return phase.times(omega, self.dth)
 
-    def required_far_work(self, w_ext_far):
-        """Electrical work to the far hump that gives ω(θ_far) = ω_far."""
-        return 0.5 * self.a.J_eq * self.omega_far ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
+    def required_far_work(self, w_ext_far, omega_far=None):
+        """Electrical work to the far hump that gives ω(θ_far) = omega_far (default: the minimum)."""
+        om = self.omega_far if omega_far is None else omega_far
+        return 0.5 * self.a.J_eq * om ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
 
     # -- evaluation --------------------------------------------------------
     def omega2_of(self, current, w_ext):
-        w = self.cumwork(self.kf * current)
-        return (2.0 / self.a.J_eq) * (self.U[0] - self.U + w + w_ext)
+        return phase.omega2(self.U, self.cumwork(self.kf * current), w_ext, self.G)
 
     def motion(self, current, ext):
         """(ω², |ω|, t, dt) along the path for a current and an external torque on the grid."""
@@ -280,7 +291,7 @@ class PhaseGrid:
         return (om2, omega, *self.times(omega))
 
     def evaluate(self, current, didtheta=None, ext=None) -> Profile:
-        """Integrate a current-on-grid (zeros past the far hump) into a Profile.
+        """Integrate a current on the grid into a Profile.
 
         ``ext`` is an optional external-torque array from a previous pass (the
         gas fixed point); None computes it by iterating here.
@@ -309,44 +320,29 @@ class PhaseGrid:
     def finish(self, current, didtheta, om2, omega, t, dt, ext) -> Profile:
         a = self.a
         stalled = bool(np.any(om2[1:] <= 0.0)) or not np.isfinite(t[-1])
-        slope = np.diff(current) / self.dth             # piecewise-linear current between nodes
         if didtheta is None:
             didtheta = np.gradient(current, self.theta)
         thdot = self.d * omega
-        base, v_r, v_l = self.voltages(current, thdot, slope)
+        base, v_r, v_l = self.voltages(current, thdot, None)
         volt = base + a.L * didtheta * thdot
-        vmax = max(float(np.max(v_r)), float(np.max(v_l)))
-        vmin = min(float(np.min(v_r)), float(np.min(v_l)))
-        loss = float(np.sum(ohmic_increment(a.R, dt, current[:-1], current[1:]))) if not stalled else float('inf')
-        t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
-        dur = float(t[-1])
-        v_land = float(landing_velocity(a, omega[-1]))
-        v_far = float(a.r * omega[self.i_far])
-        # normalised constraint excesses (≤ 0 satisfied)
-        viol = {
-            't_5_95': t595 / self.t595_lim - 1.0,
-            'total_time': dur / self.total_lim - 1.0,
-            'landing_velocity': v_land / self.landing_max - 1.0,
-            'current_limit': float(np.max(np.abs(current))) / self.imax - 1.0,
-            'start_current': abs(float(current[0])) / self.start_current_max - 1.0,
-            'bus_voltage': max(vmax - self.vhi, self.vlo - vmin) / self.vbus,
-            # the far hump is crossed at least this fast (it latches robustly); braking after it is free
-            'hump_velocity': 1.0 - v_far / self.prob.hump_velocity,
-            'landing_current': abs(float(current[-1])) / self.imax,
-        }
-        if self.prob.suite.drive.unipolar:
-            viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
-        return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
-                       v_land, v_far, stalled, viol)
+        with np.errstate(invalid='ignore'):
+            loss = float(phase.loss(current, dt, self.G)) if not stalled else float('inf')
+        with np.errstate(invalid='ignore'):      # a stall: ∞ − ∞ times
+            v = phase.violations(current, omega, t, v_r, v_l, self.G)
+            t595 = float(t[self.i95] - t[self.i5]) * self.d
+        names = phase.VIOLATIONS if self.prob.suite.drive.unipolar else phase.VIOLATIONS[:-1]
+        viol = {k: float(v[i]) for i, k in enumerate(names)}
+        return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, float(t[-1]),
+                       float(landing_velocity(a, omega[-1])), float(a.r * omega[self.i_far]), stalled, viol)
 
-    def voltages(self, current, thdot, slope):
+    def voltages(self, current, thdot, slope=None):
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the
         one-sided L·(dI/dθ)·θ̇ of the piecewise-linear current to the right (v_r, intervals'
         starts) and to the left (v_l, their ends): the voltage check uses both, so a kink (or a
-        steep ramp between two nodes) cannot hide from it."""
-        base = eq.coil_voltage(self.kf, thdot, current, 0.0, self.P)
-        L = self.a.L
-        return base, base[:-1] + L * slope * thdot[:-1], base[1:] + L * slope * thdot[1:]
+        steep ramp between two nodes) cannot hide from it.  ``slope`` is the current's (it is
+        recomputed from ``current``)."""
+        return phase.voltages(np.asarray(current, dtype=float), self.d * np.asarray(thdot, dtype=float),
+                              self.kf, self.dth, self.G, self.P)
 
     def stall_margin(self, om2):
         """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
