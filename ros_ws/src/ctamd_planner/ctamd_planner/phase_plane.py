@@ -348,3 +348,32 @@ class PhaseGrid:
         """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
         ref = self.omega_far ** 2
         return float(np.max((0.05 * ref - om2[1:]) / ref))
+
+
+MIRROR_TOL = 1e-12    # relative: the closing grid is the opening one mirrored to rounding
+
+
+def mirror_opening(prob: Problem) -> Problem | None:
+    """The opening problem whose plan, mirrored (θ → −θ, the same current along the path), is
+    this closing problem's plan — or None where the model is not mirror-symmetric.
+
+    The check is on the model as the planner sees it: the closing grid must be the opening grid
+    negated, with the torque factor odd and the cogging potential even on it (cogging and
+    electrical shapes, contacts and the 5/95 % lift angles), the same start-current cap, current
+    sign and limits; a gas force (opening only) breaks the symmetry."""
+    if prob.direction != 'close':
+        return None
+    op = prob.replace(direction='open')
+    if op.gas_force_peak > 0 or op.sign != prob.sign or op.voltage_bounds != prob.voltage_bounds:
+        return None
+    go, gc = PhaseGrid(op), PhaseGrid(prob)
+    if go.theta.shape != gc.theta.shape or (go.i5, go.i95, go.i_far) != (gc.i95, gc.i5, gc.i_far):
+        return None
+
+    def same(a, b):
+        return bool(np.all(np.abs(a - b) <= MIRROR_TOL * max(1.0, float(np.max(np.abs(b))))))
+    ok = (same(gc.theta, -go.theta) and same(gc.kf, -go.kf) and same(gc.U - gc.U[0], go.U - go.U[0])
+          and abs(gc.start_current_max - go.start_current_max) <= MIRROR_TOL * go.start_current_max
+          and (gc.t595_lim, gc.total_lim, gc.landing_max, gc.imax) == (go.t595_lim, go.total_lim, go.landing_max,
+                                                                       go.imax))
+    return op if ok else None

@@ -2,6 +2,8 @@
 
 Nelder–Mead runs warm-start from the nearest solved speed of the same problem
 (or of the nominal one); a reference run starts from the Nelder–Mead current.
+Where the model is mirror-symmetric (phase_plane.mirror_opening) a closing plan is
+the opening plan mirrored: no second solve.
 Known-infeasible outcomes are cached, and since the limits only tighten with
 speed, a speed above a confirmed infeasible one of the same problem is
 infeasible at once.  ``CachedSolver`` is the lookup every cached method shares.
@@ -17,7 +19,7 @@ from ..cache import Entry, PlanCache
 from ..diagnosis import diagnose
 from ..errors import Infeasible, SolveAborted, SolverFailed
 from ..optimiser import nelder_mead
-from ..phase_plane import Problem
+from ..phase_plane import PhaseGrid, Problem, mirror_opening
 from ..reference import reference_optimum
 from ..scheduler import Guard, GuardedGrid
 from ..verify import Verifier, profile_ok
@@ -61,6 +63,11 @@ class Runs:
         e = self.final(cached)
         if e is not None:
             return e, False
+        op = mirror_opening(prob)
+        if op is not None:
+            e = self._mirrored(prob, op, guard)
+            if e is not None:
+                return e, True
         g = GuardedGrid(prob, guard)
         usable = lambda en: en.x is not None and en.status == 'ok'   # noqa: E731
         x0, src = None, 'generic start'
@@ -90,6 +97,26 @@ class Runs:
         if ok:
             self.cache.put(prob, 'nelder_mead', e)
         return e, True
+
+    MIRROR_LOSS_TOL = 1e-9
+
+    def _mirrored(self, prob: Problem, op: Problem, guard: Guard) -> Entry | None:
+        """The closing entry from the opening one (solved or cached), mirrored: the same current
+        along the path, evaluated on the closing grid; None (solve separately) if it disagrees."""
+        with self.lock(self.cache.key(op, 'nelder_mead')):
+            eo, _ = self.nelder_mead(op, guard)
+        if eo.status != 'ok' or eo.current is None:
+            return None
+        prof = PhaseGrid(prob).evaluate(eo.current)
+        if not (profile_ok(prob, prof) and abs(prof.loss - eo.loss) <= self.MIRROR_LOSS_TOL * eo.loss):
+            self.log(f'nelder_mead close @ {prob.rpm:g} rpm: the mirrored opening plan differs '
+                     f'({prof.loss:.6g} vs {eo.loss:.6g} J): solved separately')
+            return None
+        e = Entry(prob.rpm, 'nelder_mead', 'ok', np.asarray(eo.current, float), eo.x, float(prof.loss),
+                  eo.evaluations, eo.wall_time, eo.budget)
+        self.log(f'nelder_mead close @ {prob.rpm:g} rpm: ok {prof.loss:.4g} J, the opening plan mirrored')
+        self.cache.put(prob, 'nelder_mead', e)
+        return e
 
     def reference(self, prob: Problem, nm: Entry | None, guard: Guard) -> Entry | None:
         """Final reference entry (cache or a new solve from the NM current); None if it timed out."""
