@@ -5,6 +5,13 @@
     python scripts/bench_planner.py                          # default grid, NM budget 15000
     python scripts/bench_planner.py --grid 6000 --uncached 3
     python scripts/bench_planner.py --max-evaluations 3000 --skip-latency --json out.json
+    python scripts/bench_planner.py --solves --grid 500 1500 3000 4500 6000 7000   # solver timing only
+
+--solves: per speed, one Nelder–Mead solve straight on the phase plane (no service,
+no cache), cold (generic start; median wall and CPU time of 3) and warm-started
+from the next faster speed's solution, its evaluations and loss, and the gap to
+the reference optimum (solver --reference: 'reference', SLSQP, which still pins
+I = 0 past the far hump, or 'collocation' where registered).
 
 Table (direction --direction, default opening; the model of --model-file or
 ctamd_model's defaults): ohmic loss of the cubic baseline, of Nelder–Mead and
@@ -202,6 +209,59 @@ def print_latency(lat):
     print(f'  node exit code after SIGINT: {lat.get("node_exit")}')
 
 
+# -- solver timing -------------------------------------------------------------------------------
+def solve_timing(suite, grid, direction, budget, gas_force=0.0, repeats=3, log=print):
+    from ctamd_planner.optimiser import nelder_mead
+    from ctamd_planner.phase_plane import PhaseGrid, Problem
+    from ctamd_planner.reference import reference_optimum
+    kind = 'exhaust' if gas_force > 0 else 'intake'
+    rows, prev = [], None
+    for rpm in sorted(grid, reverse=True):
+        g = PhaseGrid(Problem(suite, rpm, direction, kind, gas_force_peak=gas_force))
+        walls, cpus = [], []
+        for _ in range(repeats):
+            w0, c0 = time.perf_counter(), time.process_time()
+            r = nelder_mead(g, max_evaluations=budget)
+            walls.append(time.perf_counter() - w0)
+            cpus.append(time.process_time() - c0)
+        row = {'rpm': rpm, 'cold_wall': statistics.median(walls), 'cold_cpu': statistics.median(cpus),
+               'cold_evals': r.evaluations, 'cold_loss': r.profile.loss, 'feasible': r.profile.feasible}
+        if prev is not None:
+            w0 = time.perf_counter()
+            rw = nelder_mead(g, x0=prev, max_evaluations=budget)
+            row.update(warm_wall=time.perf_counter() - w0, warm_evals=rw.evaluations, warm_loss=rw.profile.loss)
+        best = min((x for x in (r, rw if prev is not None else None) if x is not None and x.profile.feasible),
+                   key=lambda x: x.profile.loss, default=r)
+        prev = best.x
+        ref = reference_optimum(g, starts=[])
+        row['reference'] = ref.profile.loss if ref.success and ref.profile.feasible else float('nan')
+        row['gap'] = best.profile.loss / row['reference'] - 1.0
+        log(f'[bench] {rpm:g} rpm: cold {row["cold_wall"]:.2f} s {r.evaluations} evals {r.profile.loss:.5g} J')
+        rows.append(row)
+    return sorted(rows, key=lambda r: r['rpm'])
+
+
+def print_timing(rows, direction, budget, gas_force):
+    gas = f', exhaust against {gas_force:g} N' if gas_force > 0 else ''
+    print(f'\nNelder–Mead solves, {direction}ing{gas}, budget {budget} (cold: median of 3; warm: from the next '
+          'faster speed); reference: SLSQP (I = 0 past the hump, a subset problem)')
+    fmt = '{:>6} {:>10} {:>9} {:>8} {:>10} {:>10} {:>8} {:>10} {:>10} {:>7}'
+    print(fmt.format('rpm', 'cold wall', 'cold cpu', 'evals', 'loss J', 'warm wall', 'evals', 'warm J',
+                     'ref J', 'gap %'))
+
+    def f(v, spec):
+        return format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else '-'
+    for r in rows:
+        print(fmt.format(f(r['rpm'], '.0f'), f(r['cold_wall'], '.3f'), f(r['cold_cpu'], '.3f'),
+                         f(r['cold_evals'], 'd'), f(r['cold_loss'], '.5f'), f(r.get('warm_wall'), '.3f'),
+                         f(r.get('warm_evals'), 'd'), f(r.get('warm_loss'), '.5f'), f(r['reference'], '.5f'),
+                         f(100 * r['gap'], '.2f')))
+    for k in ('cold_wall', 'warm_wall'):
+        v = [r[k] for r in rows if k in r]
+        if v:
+            print(f'  median {k}: {statistics.median(v):.3f} s')
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--grid', type=float, nargs='+', default=[1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0])
@@ -216,9 +276,16 @@ def main(argv=None):
     ap.add_argument('--uncached', type=int, default=5, help='uncached requests timed (each a solve)')
     ap.add_argument('--skip-latency', action='store_true')
     ap.add_argument('--json', help='write the rows and latencies here')
+    ap.add_argument('--solves', action='store_true', help='solver timing and gaps only (no service, no node)')
     a = ap.parse_args(argv)
 
     suite = SuiteParams.from_yaml(a.model_file) if a.model_file else SuiteParams()
+    if a.solves:
+        rows = solve_timing(suite, a.grid, a.direction, a.max_evaluations, a.gas_force)
+        print_timing(rows, a.direction, a.max_evaluations, a.gas_force)
+        if a.json:
+            Path(a.json).write_text(json.dumps({'solves': rows}, indent=1, default=float))
+        return 0
     cache_dir = a.cache_dir or tempfile.mkdtemp(prefix='ctamd_bench_planner_')
     cfg = ServiceConfig(max_evaluations=a.max_evaluations, reference_time_limit=a.reference_time_limit,
                         solve_time_limit=36000.0)

@@ -80,11 +80,10 @@ def loss(current, dt, G):
 
 
 @jitable
-def voltages(current, omega, kf, dth, G, P):
+def voltages(current, thdot, slope, kf, G, P):
     """(base, v_r, v_l): R·I + k_f·θ̇ at the nodes, and with the one-sided L·(dI/dθ)·θ̇ of the
-    piecewise-linear current at the intervals' starts (v_r) and ends (v_l)."""
-    thdot = G[G_D] * omega
-    slope = (current[1:] - current[:-1]) / dth
+    piecewise-linear current (``slope`` per interval) at the intervals' starts (v_r) and ends
+    (v_l).  Plain arithmetic and slices: it takes CasADi symbols too (the collocation)."""
     base = coil_voltage(kf, thdot, current, 0.0, P)
     return base, base[:-1] + G[G_L] * slope * thdot[:-1], base[1:] + G[G_L] * slope * thdot[1:]
 

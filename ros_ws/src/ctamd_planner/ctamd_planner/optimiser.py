@@ -2,36 +2,47 @@
 
 Parametrisation (``BernsteinShape``): in each half-stroke the current magnitude
 is a Bernstein polynomial of u = (θe/θe_contact)², the squared electrical angle
-normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop):
+normalised to the contacts (u = 0 at mid-stroke, 1 at the seat and the stop),
+and past the far hump a third, short one:
 
-    first half  (accelerate):  |I| = Σ_k w_k·b_k,n(u),   w_n = start current (≤ its cap)
-    second half (brake):       |I| = a·Σ_k v_k·b_k,n(u), v_n = 0 (no current at the stop)
+    first half  (accelerate):   |I| = Σ_k w_k·b_k,n(u),    w_n = start current (≤ its cap)
+    to the far hump (brake):    |I| = a·Σ_k v_k·b_k,n(u),  a solved (below)
+    past the far hump (brake):  |I| = Σ_k c_k·b_k,3(s),    c_3 = 0 (no current at the contact),
+                                s = 0 at the far hump, 1 at the contact
 
-- w_k = x_k², v_k = x_k² ≥ 0, and the current carries the one sign σ the
+- w_k = x_k², v_k = x_k², c_k = x_k² ≥ 0, and the current carries the one sign σ the
   actuator needs (−1 here): the plan is one-sign BY CONSTRUCTION;
 - u is even and smooth in θe, so |I| is smooth through mid-stroke, where the
-  reference optimum has zero slope (I ∝ θe² there);
+  optimum has zero slope (I ∝ θe² there);
 - a Bernstein polynomial with non-negative coefficients stays between its
   coefficients and cannot wiggle, so Nelder–Mead's moves change the shape
   gently (natural splines of the knot values, tried first, did not: docs/planner-research.md);
 - the brake scale ``a`` is not searched but solved in closed form so the valve
-  crosses the far hump at exactly ``hump_velocity`` (the work is linear in a);
-- the result passes a vectorised voltage slew limiter, so the rise off the
-  seat and the ramp-down before the far hump are what the bus allows.
+  crosses the far hump at f·``hump_velocity``, f = 1 + x_h² ≥ 1 searched (the work is
+  linear in a): the crossing is an inequality, and past the hump the third segment
+  brakes the faster fall onto the landing limit (at 6000 rpm the optimum crosses at
+  ~0.4 m/s: ~14 % below crossing at exactly 0.12 m/s with no current after it);
+- the result passes a voltage slew limiter, so the rise off the seat and every
+  ramp-down are what the bus allows.
 
-Degree 6 per half gives x of 6 + 1 + 6 = 13 numbers: within ~1.5 % of the 80-node
-SLSQP reference at 6000 rpm (degree 3: +32 %, 4: +8 %, 5: +2.3 %).
+Degree 6 per half and 3 past the hump: x holds 6 + 1 + 6 + 1 + 3 = 17 numbers.
 
 Constraints (5–95 % time, total time, peak current, bus voltage with L·dI/dt
-and back-EMF, landing velocity, one sign) enter as an exact (L1) penalty with a
-weight far above their Lagrange multipliers, so the penalised minimum sits ON
-the binding constraint; the plan is made against (1 − time_margin)·limit so the
-forward-simulated plan keeps a little slack.  A stalled valve (ω² ≤ 0 after the
-start) scores a large value graded by the deficit, so the simplex can climb out.
-Nelder–Mead is restarted from its best point (a fresh simplex) every
-``restart_evaluations`` until a restart improves by less than ``tol`` relative —
-plain NM stalls on these curved valleys.  At 6000 rpm that is ~21–24k
-evaluations (~20 s on this machine): 0.2280 J; 40k would give 0.2279 J.
+and back-EMF, landing velocity, far-hump speed, one sign) enter as an exact (L1)
+penalty with a weight far above their Lagrange multipliers, so the penalised
+minimum sits ON the binding constraint; the plan is made against
+(1 − time_margin)·limit so the forward-simulated plan keeps a little slack.  A
+stalled valve (ω² ≤ 0 after the start) scores a large value graded by the
+deficit, so the simplex can climb out.  Nelder–Mead is restarted from its best
+point (a fresh simplex) every ``restart_evaluations`` until a restart improves by
+less than ``tol`` relative — plain NM stalls on these curved valleys.
+
+Speed: the objective (shape → slew limit → fixed-point passes → ctamd_model.phase's
+evaluation → score) is written once in numba-compatible numpy (:func:`shape_score`);
+the search compiles it together with the Nelder–Mead loop itself (scipy's adaptive
+variant, :func:`nelder_mead_loop`) into one numba kernel with ``nogil``, so no Python
+runs per evaluation and solver threads run on all cores.  Without numba the same
+lines run as numpy under scipy's Nelder–Mead.
 """
 from __future__ import annotations
 
@@ -178,7 +189,8 @@ def shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S):
     if np.any(om2[1:] <= 0.0) or not t[t.shape[0] - 1] < np.inf:
         ref = (G[phase.G_VHUMP] / G[phase.G_R_ARM]) ** 2
         return STALL_SCORE + 10.0 + min(np.max((0.05 * ref - om2[1:]) / ref), 1e3)
-    base, v_r, v_l = phase.voltages(cur, omega, kf, dth, G, P)
+    thdot = G[phase.G_D] * omega
+    base, v_r, v_l = phase.voltages(cur, thdot, (cur[1:] - cur[:-1]) / dth, kf, G, P)
     v = phase.violations(cur, omega, t, v_r, v_l, G)
     return phase.loss(cur, dt, G) + PENALTY * np.sum(np.maximum(v, 0.0))
 

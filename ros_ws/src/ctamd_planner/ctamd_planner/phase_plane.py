@@ -257,10 +257,13 @@ class PhaseGrid:
         return G
 
     # -- external torque ---------------------------------------------------
-    def ext_torque(self, t):
+    def ext_torque(self, t, exp=np.exp):
+        """The gas torque at times t (exp: casadi's for symbols, the same line)."""
         if self.prob.gas_force_peak <= 0:
             return np.zeros_like(self.theta)
-        return phase.gas_torque(np.asarray(t, dtype=float), self.G)
+        if exp is np.exp:
+            return phase.gas_torque(np.asarray(t, dtype=float), self.G)
+        return -self.G[phase.G_GAS] * exp(-t * self.G[phase.G_INV_TAU])
 
     def cumwork(self, torque):
         """∫ torque dθ from the start, trapezoid on the grid (signed path); columns of a 2-D torque."""
@@ -339,10 +342,12 @@ class PhaseGrid:
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the
         one-sided L·(dI/dθ)·θ̇ of the piecewise-linear current to the right (v_r, intervals'
         starts) and to the left (v_l, their ends): the voltage check uses both, so a kink (or a
-        steep ramp between two nodes) cannot hide from it.  ``slope`` is the current's (it is
-        recomputed from ``current``)."""
-        return phase.voltages(np.asarray(current, dtype=float), self.d * np.asarray(thdot, dtype=float),
-                              self.kf, self.dth, self.G, self.P)
+        steep ramp between two nodes) cannot hide from it.  ``slope``: the current's per
+        interval (None: from ``current``)."""
+        if slope is None:
+            current = np.asarray(current, dtype=float)
+            slope = np.diff(current) / self.dth
+        return phase.voltages(current, thdot, slope, self.kf, self.G, self.P)
 
     def stall_margin(self, om2):
         """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
