@@ -25,7 +25,11 @@ and past the far hump a third, short one:
 - the result passes a voltage slew limiter, so the rise off the seat and every
   ramp-down are what the bus allows.
 
-Degree 6 per half and 3 past the hump: x holds 6 + 1 + 6 + 1 + 3 = 17 numbers.
+- the first half starts with a breakaway kick: a cubic Bernstein over the first s_k of the
+  stroke (s_k searched) from the start current to zero — the slow breakaway near the seat,
+  where I²R/ω costs most, is resolved by it (at 3000 rpm the loss halves).
+
+Degree 6 per half and 3 past the hump: x holds 6 + 4 (kick) + 6 + 1 + 3 = 20 numbers.
 
 Constraints (5–95 % time, total time, peak current, bus voltage with L·dI/dt
 and back-EMF, landing velocity, far-hump speed, one sign) enter as an exact (L1)
@@ -61,11 +65,13 @@ from .phase_plane import GAS_TOL, PhaseGrid, Profile
 PENALTY = 20.0        # J per unit of normalised violation (multipliers are ~1 J)
 STALL_SCORE = 50.0
 FINAL_GAS_PASSES = 40  # the gas fixed point of the final current (contracts by ~0.3 per pass)
+SLEW_VOLTAGE = 0.99     # the slew limiter plans to this fraction of the bus (0.97: +1 % at 4500 rpm, 1.0: +0.3 %)
 TAIL_DEGREE = 3        # the post-hump brake: Bernstein of this degree, zero at the contact
 
 # the shape's float pack
 (S_DEGREE, S_TAIL, S_SIGN, S_VHI, S_VLO, S_PASSES, S_START_MAX) = range(7)
 S_SIZE = 7
+KICK_PARAMETERS = 4     # start current, two inner kick coefficients, kick length
 
 
 def _bernstein(n, u):
@@ -102,30 +108,39 @@ def slew_limit(m, omega, kf, dth, G, S):
 
 
 @jitable
-def shape_parts(x, B1, B2, Bt, S):
-    """(first-half magnitude, unit-scale pre-hump brake, post-hump brake, far-hump speed factor)."""
+def shape_parts(x, B1, B2, Bt, sp, S):
+    """(first-half magnitude, unit-scale pre-hump brake, post-hump brake, far-hump speed factor).
+
+    The first half is the breakaway kick plus the Bernstein polynomial of u (zero at the seat):
+    the kick is a cubic Bernstein in σ = s/s_k over the first s_k of the stroke (s_k searched)
+    from the start current (cap·q²/(1 + q²)) to zero, so a short strong push off the contact,
+    which the optimum uses at every speed, does not drag a slow decay into the stroke."""
     n, nt = int(S[S_DEGREE]), int(S[S_TAIL])
-    # The value at the contact (the start current) is bounded by what the coil can carry
-    # before the contact lets go: cap·q²/(1 + q²) < cap.
-    q = x[n] ** 2
     w1 = np.zeros(n + 1)
     w1[:n] = x[:n] ** 2
-    w1[n] = S[S_START_MAX] * q / (1.0 + q)
+    q = x[n] ** 2
+    k0 = S[S_START_MAX] * q / (1.0 + q)
+    k1, k2 = x[n + 1] ** 2, x[n + 2] ** 2
+    sk = min(max(0.01 * x[n + 3] ** 2, 1e-3), 0.5)
+    o = n + 4
     w2 = np.zeros(n + 1)
-    w2[:n] = x[n + 1:2 * n + 1] ** 2
+    w2[:n] = x[o:o + n] ** 2
     c = np.zeros(nt + 1)
-    c[:nt] = x[2 * n + 2:2 * n + 2 + nt] ** 2
-    return np.dot(B1, w1), np.dot(B2, w2), np.dot(Bt, c), 1.0 + x[2 * n + 1] ** 2
+    c[:nt] = x[o + n + 1:o + n + 1 + nt] ** 2
+    sig = np.minimum(sp / sk, 1.0)
+    r = 1.0 - sig
+    kick = k0 * r * r * r + 3.0 * k1 * sig * r * r + 3.0 * k2 * sig * sig * r
+    return np.dot(B1, w1) + kick, np.dot(B2, w2), np.dot(Bt, c), 1.0 + x[o + n] ** 2
 
 
 @jitable
-def shape_current(x, B1, B2, Bt, kf, U, dth, G, S):
+def shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S):
     """(current, brake scale a, ω², ω, t, dt, external torque, ok); ok False: a < 0 (the first half
     alone overshoots the far-hump energy)."""
     sg = S[S_SIGN]
     gas = G[phase.G_GAS] > 0.0
     ifar = int(G[phase.G_IFAR])
-    m1, m2, m3, fv = shape_parts(x, B1, B2, Bt, S)
+    m1, m2, m3, fv = shape_parts(x, B1, B2, Bt, sp, S)
     w1 = phase.cumwork(kf * sg * m1, dth)[ifar]
     w2 = phase.cumwork(kf * sg * m2, dth)[ifar]
     # the brake scale gives ω(θ_far) = fv·ω_min in closed form (the work is linear in it)
@@ -180,9 +195,9 @@ def shape_current(x, B1, B2, Bt, kf, U, dth, G, S):
 
 
 @jitable
-def shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S):
+def shape_score(x, B1, B2, Bt, sp, kf, U, dth, G, P, S):
     """Loss + exact penalty of the violations; a graded large value for a stall."""
-    cur, a, om2, omega, t, dt, ext, ok = shape_current(x, B1, B2, Bt, kf, U, dth, G, S)
+    cur, a, om2, omega, t, dt, ext, ok = shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S)
     if not ok:
         e = min(-a, 1e3)
         return STALL_SCORE + 10.0 * e / (1.0 + e)
@@ -196,7 +211,7 @@ def shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S):
 
 
 @jitable
-def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
+def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, sp, kf, U, dth, G, P, S):
     """scipy's adaptive Nelder–Mead (the same moves, initial simplex and stopping rule), as a
     loop that numba compiles with the score inlined: (best x, its score, evaluations)."""
     n = x0.shape[0]
@@ -209,7 +224,7 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
         y[k] = 1.05 * y[k] if y[k] != 0.0 else 0.00025
         sim[k + 1] = y
     for k in range(n + 1):
-        fs[k] = shape_score(sim[k], B1, B2, Bt, kf, U, dth, G, P, S)
+        fs[k] = shape_score(sim[k], B1, B2, Bt, sp, kf, U, dth, G, P, S)
     nfev = n + 1
     while nfev < maxfev:
         order = np.argsort(fs)
@@ -222,12 +237,12 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
             xbar += sim[k]
         xbar /= n
         xr = (1.0 + rho) * xbar - rho * sim[n]
-        fxr = shape_score(xr, B1, B2, Bt, kf, U, dth, G, P, S)
+        fxr = shape_score(xr, B1, B2, Bt, sp, kf, U, dth, G, P, S)
         nfev += 1
         shrink = False
         if fxr < fs[0]:
             xe = (1.0 + rho * chi) * xbar - rho * chi * sim[n]
-            fxe = shape_score(xe, B1, B2, Bt, kf, U, dth, G, P, S)
+            fxe = shape_score(xe, B1, B2, Bt, sp, kf, U, dth, G, P, S)
             nfev += 1
             if fxe < fxr:
                 sim[n], fs[n] = xe, fxe
@@ -237,7 +252,7 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
             sim[n], fs[n] = xr, fxr
         elif fxr < fs[n]:
             xc = (1.0 + psi * rho) * xbar - psi * rho * sim[n]
-            fxc = shape_score(xc, B1, B2, Bt, kf, U, dth, G, P, S)
+            fxc = shape_score(xc, B1, B2, Bt, sp, kf, U, dth, G, P, S)
             nfev += 1
             if fxc <= fxr:
                 sim[n], fs[n] = xc, fxc
@@ -245,7 +260,7 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
                 shrink = True
         else:
             xcc = (1.0 - psi) * xbar + psi * sim[n]
-            fxcc = shape_score(xcc, B1, B2, Bt, kf, U, dth, G, P, S)
+            fxcc = shape_score(xcc, B1, B2, Bt, sp, kf, U, dth, G, P, S)
             nfev += 1
             if fxcc < fs[n]:
                 sim[n], fs[n] = xcc, fxcc
@@ -254,7 +269,7 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
         if shrink:
             for j in range(1, n + 1):
                 sim[j] = sim[0] + sigma * (sim[j] - sim[0])
-                fs[j] = shape_score(sim[j], B1, B2, Bt, kf, U, dth, G, P, S)
+                fs[j] = shape_score(sim[j], B1, B2, Bt, sp, kf, U, dth, G, P, S)
             nfev += n
     k = np.argmin(fs)
     return sim[k].copy(), fs[k], nfev
@@ -262,22 +277,22 @@ def nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
 
 def _build(fingerprint):
     @njit(nogil=True, cache=True)
-    def score_c(x, B1, B2, Bt, kf, U, dth, G, P, S):
+    def score_c(x, B1, B2, Bt, sp, kf, U, dth, G, P, S):
         if fingerprint == 0:        # never: ties the cache to ctamd_model's source
             return 0.0
-        return shape_score(x, B1, B2, Bt, kf, U, dth, G, P, S)
+        return shape_score(x, B1, B2, Bt, sp, kf, U, dth, G, P, S)
 
     @njit(nogil=True, cache=True)
-    def current_c(x, B1, B2, Bt, kf, U, dth, G, S):
+    def current_c(x, B1, B2, Bt, sp, kf, U, dth, G, S):
         if fingerprint == 0:
             x = x * 1.0
-        return shape_current(x, B1, B2, Bt, kf, U, dth, G, S)
+        return shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S)
 
     @njit(nogil=True, cache=True)
-    def nm_c(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S):
+    def nm_c(x0, maxfev, xatol, fatol, B1, B2, Bt, sp, kf, U, dth, G, P, S):
         if fingerprint == 0:
             maxfev = 0
-        return nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, kf, U, dth, G, P, S)
+        return nelder_mead_loop(x0, maxfev, xatol, fatol, B1, B2, Bt, sp, kf, U, dth, G, P, S)
 
     return score_c, current_c, nm_c
 
@@ -305,12 +320,13 @@ class BernsteinShape:
         th_end, th_far = grid.theta[-1], grid.theta[grid.i_far]
         st = np.clip((grid.theta - th_far) / (th_end - th_far), 0.0, 1.0)
         self.Bt = np.ascontiguousarray(_bernstein(TAIL_DEGREE, st) * tail[:, None])
+        self.sp = np.ascontiguousarray(np.clip(grid.s, 0.0, 1.0))
         self.sign = grid.prob.sign
-        self.n = 2 * degree + 2 + TAIL_DEGREE
+        self.n = 2 * degree + 1 + KICK_PARAMETERS + TAIL_DEGREE
         S = np.zeros(S_SIZE)
         S[S_DEGREE], S[S_TAIL], S[S_SIGN], S[S_PASSES] = degree, TAIL_DEGREE, self.sign, self.passes
-        S[S_VHI] = 0.97 * (-grid.vlo if self.sign < 0 else grid.vhi)
-        S[S_VLO] = 0.97 * (-grid.vhi if self.sign < 0 else grid.vlo)
+        S[S_VHI] = SLEW_VOLTAGE * (-grid.vlo if self.sign < 0 else grid.vhi)
+        S[S_VLO] = SLEW_VOLTAGE * (-grid.vhi if self.sign < 0 else grid.vlo)
         S[S_START_MAX] = grid.start_current_max
         self.S = S
         self.kf = np.ascontiguousarray(grid.kf, dtype=float)
@@ -323,12 +339,15 @@ class BernsteinShape:
         """A generic start: a strong push off the contact, a mild brake, a little hump excess."""
         x = np.full(self.n, 5.0)
         n = self.degree
-        x[2 * n + 1] = 0.3
-        x[2 * n + 2:] = 1.0
+        x[n + 1:n + 3] = 2.0           # inner kick coefficients
+        x[n + 3] = 2.0                 # kick over the first 4 % of the stroke
+        o = n + KICK_PARAMETERS
+        x[o + n] = 0.3                 # far-hump speed factor 1.09
+        x[o + n + 1:] = 1.0            # post-hump brake
         return x
 
     def _args(self, x):
-        return (np.ascontiguousarray(x, dtype=float), self.B1, self.B2, self.Bt, self.kf, self.U, self.dth)
+        return (np.ascontiguousarray(x, dtype=float), self.B1, self.B2, self.Bt, self.sp, self.kf, self.U, self.dth)
 
     def score(self, x, compiled=None) -> float:
         if self._check is not None:
