@@ -67,7 +67,11 @@ def gas_torque(t, G):
 @jitable
 def motion(current, ext, kf, U, dth, G):
     """(ω², |ω|, t, dt) for a current and an external torque on the grid."""
-    om2 = omega2(U, cumwork(kf * current, dth), cumwork(ext, dth), G)
+    w = cumwork(kf * current, dth)
+    if G[G_GAS] > 0.0:
+        om2 = omega2(U, w, cumwork(ext, dth), G)
+    else:                       # no external torque: skip its (zero) work
+        om2 = omega2(U, w, 0.0, G)
     omega = np.sqrt(np.maximum(om2, 0.0))
     t, dt = times(omega, dth)
     return om2, omega, t, dt
