@@ -19,23 +19,12 @@ from ctamd_model import TOPOLOGIES
 METHODS = ('nelder_mead', 'baseline', 'reference')
 
 # Topics the recorder takes by default (relative names, resolved in the
-# suite's namespace).  /clock is left out: every message is stamped.
+# suite's namespace).  /clock is left out: every message is stamped.  Their
+# types: ctamd_bringup.recording.TOPIC_TYPES.
 RECORDED_TOPICS = (
     'actuator/state', 'actuator/command', 'engine/state', 'engine/command',
     'valve_events', 'controller_state', 'planned_trajectory', 'joint_states', '/diagnostics',
 )
-
-# The suite's reliable topics and their types: the recorder subscribes to them
-# at start, before any node publishes, so a run's first steps are in the bag.
-RELIABLE_TOPIC_TYPES = {
-    'actuator/state': 'ctamd_interfaces/msg/ActuatorState',
-    'actuator/command': 'ctamd_interfaces/msg/ActuatorCommand',
-    'engine/state': 'ctamd_interfaces/msg/EngineState',
-    'engine/command': 'ctamd_interfaces/msg/EngineCommand',
-    'valve_events': 'ctamd_interfaces/msg/ValveEvent',
-    'controller_state': 'ctamd_interfaces/msg/ControllerState',
-    'planned_trajectory': 'ctamd_interfaces/msg/ValveTrajectory',
-}
 
 
 @dataclass(frozen=True)
@@ -76,10 +65,10 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
         # The driver keeps the engine running on cached plans if the planner dies.
         # The engine starts once the planner has its speed grid solved (or cached),
         # so the first events already have plans.
-        NodeSpec('planner', 'ctamd_planner', 'planner_node', required=False, ready_log=r'presolve done'),
+        NodeSpec('planner', 'ctamd_planner', 'planner', required=False, ready_log=r'presolve done'),
         # Lock-step starts only once the recorder listens too: no step is lost.
-        NodeSpec('sim', 'ctamd_sim', 'sim_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
-        NodeSpec('driver', 'ctamd_driver', 'driver_node', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        NodeSpec('sim', 'ctamd_sim', 'sim', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        NodeSpec('driver', 'ctamd_driver', 'driver', parameters={'wait_for_subscribers': 2} if bag_path else {}),
     ]
     if profile:
         # The profile player exits when the profile ends: that ends the run.
@@ -91,8 +80,8 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
 def stop_order(nodes: list[NodeSpec]) -> list[NodeSpec]:
     """The lock-step source (the sim) first, so nothing new is sent while the
     others stop; the recorder last, so the bag gets everything sent."""
-    rank = {'sim_node': 0, 'recorder': 2}
-    return sorted(reversed(nodes), key=lambda n: rank.get(n.executable, 1))
+    rank = {'sim': 0, 'recorder': 2}
+    return sorted(reversed(nodes), key=lambda n: rank.get(n.name, 1))
 
 
 def default_params_file() -> Path:

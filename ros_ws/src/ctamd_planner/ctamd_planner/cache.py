@@ -40,7 +40,7 @@ import numpy as np
 from .phase_plane import Problem
 
 SCHEMA = 1
-_CORE_SOURCES = ('phase_plane.py', 'optimiser.py', 'reference.py', 'baseline.py')
+_CORE_SOURCES = ('phase_plane.py', 'optimiser.py', 'reference.py', 'baseline.py', 'collocation.py')
 _version = None
 
 
@@ -179,12 +179,13 @@ class PlanCache:
                         self.errors.append(f'{p}: {err}')
             return e
 
-    def put(self, prob: Problem, method: str, entry: Entry) -> Entry:
+    def put(self, prob: Problem, method: str, entry: Entry, persist: bool = True) -> Entry:
+        """Store an entry; ``persist=False`` keeps it in memory only (e.g. one loaded from a plan map)."""
         fam = self.family(prob, method)
         tag = rpm_tag(prob.rpm)
         with self._lock:
             self._family_entries(fam)[tag] = entry
-        if self.dir is not None:
+        if self.dir is not None and persist:
             d = self.dir / fam
             d.mkdir(parents=True, exist_ok=True)
             info = d / 'family.json'

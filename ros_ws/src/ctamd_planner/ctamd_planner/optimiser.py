@@ -135,8 +135,10 @@ def shape_parts(x, B1, B2, Bt, sp, S):
 
 @jitable
 def shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S):
-    """(current, brake scale a, ω², ω, t, dt, external torque, ok); ok False: a < 0 (the first half
-    alone overshoots the far-hump energy)."""
+    """(current, brake scale a, ω², ω, t, dt, external torque, ok, gas residual); ok False: a < 0
+    (the first half alone overshoots the far-hump energy); the gas residual (N·m) is the last
+    fixed-point change: above GAS_TOL the passes did not converge (PhaseGrid.evaluate then
+    marches the gas node by node, to a different profile)."""
     sg = S[S_SIGN]
     gas = G[phase.G_GAS] > 0.0
     ifar = int(G[phase.G_IFAR])
@@ -152,7 +154,7 @@ def shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S):
     cur = sg * m1
     if a < 0.0:
         z = np.zeros(kf.shape[0])
-        return cur, a, z, z, z, z[1:], ext, False
+        return cur, a, z, z, z, z[1:], ext, False, 0.0
     # The passes only need the speed along the path (and the time, for the gas force).
     om2, omega, t, dt = phase.motion(sg * (m1 + a * m2 + m3), ext, kf, U, dth, G)
     if gas:
@@ -163,7 +165,7 @@ def shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S):
         a = (need - w1) / w2
         if a < 0.0:
             z = np.zeros(kf.shape[0])
-            return cur, a, z, z, z, z[1:], ext, False
+            return cur, a, z, z, z, z[1:], ext, False, 0.0
     # Fixed point: slew-limit the shape with the last speed profile, then correct the brake
     # scale for the work the limiter took away (and, with a gas force, for the gas work at the
     # new times).  The passes go on through a stall: the slew limiter holds the current where
@@ -191,16 +193,19 @@ def shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S):
             om2, omega, t, dt = phase.motion(cur, ext, kf, U, dth, G)
             if moved <= GAS_TOL:
                 break
-    return cur, a, om2, omega, t, dt, ext, True
+    return cur, a, om2, omega, t, dt, ext, True, moved
 
 
 @jitable
 def shape_score(x, B1, B2, Bt, sp, kf, U, dth, G, P, S):
     """Loss + exact penalty of the violations; a graded large value for a stall."""
-    cur, a, om2, omega, t, dt, ext, ok = shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S)
+    cur, a, om2, omega, t, dt, ext, ok, moved = shape_current(x, B1, B2, Bt, sp, kf, U, dth, G, S)
     if not ok:
         e = min(-a, 1e3)
         return STALL_SCORE + 10.0 * e / (1.0 + e)
+    if moved > GAS_TOL:         # no converged gas fixed point: not a plan verification would accept
+        e = min(moved / GAS_TOL, 1e6)
+        return STALL_SCORE + 5.0 * e / (1.0 + e)
     if np.any(om2[1:] <= 0.0) or not t[t.shape[0] - 1] < np.inf:
         ref = (G[phase.G_VHUMP] / G[phase.G_R_ARM]) ** 2
         return STALL_SCORE + 10.0 + min(np.max((0.05 * ref - om2[1:]) / ref), 1e3)
@@ -360,10 +365,10 @@ class BernsteinShape:
     def current(self, x, compiled=None):
         """(current on the grid, pre-hump brake scale a, Profile or None when a < 0)."""
         if self.compiled if compiled is None else compiled:
-            cur, a, om2, omega, t, dt, ext, ok = _current_c(*self._args(x), self.g.G, self.S)
+            cur, a, om2, omega, t, dt, ext, ok, _ = _current_c(*self._args(x), self.g.G, self.S)
         else:
             with np.errstate(divide='ignore', invalid='ignore'):
-                cur, a, om2, omega, t, dt, ext, ok = shape_current(*self._args(x), self.g.G, self.S)
+                cur, a, om2, omega, t, dt, ext, ok, _ = shape_current(*self._args(x), self.g.G, self.S)
         if not ok:
             return cur, a, None
         return cur, a, self.g.finish(cur, None, om2, omega, t, dt, ext)

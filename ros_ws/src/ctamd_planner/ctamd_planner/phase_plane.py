@@ -68,6 +68,7 @@ class Problem:
     gas_force_peak: float = 0.0          # N, opposing opening (exhaust/open only)
     gas_force_decay: float = 5.0e-4      # s
     time_margin: float = 0.002           # plan to (1 − margin)·limit: 2× the driver's measured timing error
+    landing_margin: float = 0.03         # plan to land at (1 − margin)·limit: closed loop lands up to ~2 % above plan
     precharge_time: float = 2.0e-5       # s, coil pre-charge allowed while the contact still holds
     n_grid: int = 480                    # phase-plane intervals over the powered stroke
 
@@ -89,6 +90,8 @@ class Problem:
                                  f'limit {self.suite.limits.landing_velocity_max} m/s')
         if not 0 <= self.time_margin < 0.2:
             raise InvalidRequest(f'time_margin must be in [0, 0.2), got {self.time_margin}')
+        if not 0 <= self.landing_margin < 0.5:
+            raise InvalidRequest(f'landing_margin must be in [0, 0.5), got {self.landing_margin}')
 
     # -- limits at this speed ------------------------------------------------
     @property
@@ -125,6 +128,7 @@ class Problem:
         return {'digest': self.suite.digest(), 'direction': self.direction, 'kind': self.valve_kind,
                 'hump_velocity': self.hump_velocity, 'gas_force_peak': self.gas_force_peak,
                 'gas_force_decay': self.gas_force_decay, 'time_margin': self.time_margin,
+                'landing_margin': self.landing_margin,
                 'precharge_time': self.precharge_time,
                 'n_grid': self.n_grid}
 
@@ -155,6 +159,7 @@ class Profile:
     hump_velocity: float       # m/s over the far hump
     stalled: bool              # ω² ≤ 0 somewhere after the start
     violations: dict = field(default_factory=dict)   # name → normalised excess (≤ 0 is satisfied)
+    peak_voltage: float = float('nan')   # V, max |V| of the one-sided node voltages (what the bus must give)
 
     # An L1-penalised optimum sits ON its binding constraint: a relative excess of
     # this size is rounding (the time limits are already the margined ones).
@@ -227,7 +232,7 @@ class PhaseGrid:
         self.vlo, self.vhi = prob.voltage_bounds
         self.vbus = prob.suite.drive.bus_voltage
         self.imax = prob.suite.drive.current_limit
-        self.landing_max = prob.suite.limits.landing_velocity_max
+        self.landing_max = prob.suite.limits.landing_velocity_max * (1.0 - prob.landing_margin)
         # The contact carries the cogging torque and, at exhaust opening, the gas
         # force pressing the valve on its seat (docs/design.md §1.11): the coil current can
         # build up until the motor torque exceeds both.
@@ -318,16 +323,71 @@ class PhaseGrid:
                 ext = new
                 break
             ext = new
+        else:
+            if self.prob.gas_force_peak > 0:
+                # the vectorised fixed point did not converge (a slow breakaway near the seat,
+                # where its gain exceeds 1, or a stall it cannot leave): march it node by node
+                ext = self.march_gas(current)
+                om2, omega, t, dt = self.motion(current, ext)
         return self.finish(current, didtheta, om2, omega, t, dt, ext)
+
+    def march_gas(self, current):
+        """The gas torque on the grid solved node by node along the path (causal, unique).
+
+        At node k+1 the time τ solves τ = t_k + 2|Δθ|/(ω_k + ω(τ)), where ω(τ) comes from the
+        energy balance with the gas torque at τ; the gas decays with τ, so ω grows with it and
+        the residual is increasing: one root, bracketed by the speeds with the gas of t_k and
+        with none (brentq).  A node no time makes reachable is a stall (the gas stays ∞-decayed
+        beyond, as in the vectorised pass)."""
+        from scipy.optimize import brentq
+        p = self.prob
+        n = self.theta.size
+        base = (2.0 / self.a.J_eq) * (self.U[0] - self.U + self.cumwork(self.kf * current))
+        c = 1.0 / self.a.J_eq
+        ext = np.zeros(n)
+        ext[0] = float(self.ext_torque(np.zeros(1))[0]) if n else 0.0
+        gas = lambda tau: -p.gas_force_peak * math.exp(-tau / p.gas_force_decay) * self.a.r   # noqa: E731
+        wg, tk, om_k = 0.0, 0.0, 0.0
+        for k in range(n - 1):
+            h = 0.5 * self.dth[k]
+            ds = 2.0 * abs(self.dth[k])
+
+            def omega_at(tau):
+                return math.sqrt(max(base[k + 1] + 2.0 * c * (wg + h * (ext[k] + gas(tau))), 0.0))
+
+            def resid(tau):
+                den = om_k + omega_at(tau)
+                return tau - tk - (ds / den if den > 0 else 1e300)
+
+            hi_om = omega_at(math.inf)
+            if om_k + hi_om <= 0:
+                return ext            # stalled: nothing past here is reached (zero gas, t = ∞)
+            lo = tk + ds / (om_k + hi_om)
+            den = om_k + omega_at(tk)
+            hi = tk + ds / den if den > 0 else lo
+            step = max(hi - lo, ds / (om_k + hi_om))
+            while resid(hi) < 0:
+                hi += step
+                step *= 2.0
+            tau = brentq(resid, lo, hi, xtol=1e-16, rtol=1e-15) if resid(lo) < 0 else lo
+            om_k = omega_at(tau)
+            ext[k + 1] = gas(tau)
+            wg += h * (ext[k] + ext[k + 1])
+            tk = tau
+        return ext
 
     def finish(self, current, didtheta, om2, omega, t, dt, ext) -> Profile:
         a = self.a
         stalled = bool(np.any(om2[1:] <= 0.0)) or not np.isfinite(t[-1])
+        slope = np.diff(current) / self.dth             # piecewise-linear current between nodes
         if didtheta is None:
-            didtheta = np.gradient(current, self.theta)
+            didtheta = self.node_slope(slope)
         thdot = self.d * omega
-        base, v_r, v_l = self.voltages(current, thdot, None)
+        base, v_r, v_l = self.voltages(current, thdot, slope)
         volt = base + a.L * didtheta * thdot
+        vmax = max(float(np.max(v_r)), float(np.max(v_l)))
+        vmin = min(float(np.min(v_r)), float(np.min(v_l)))
+        v_peak = max(vmax, -vmin)                       # the one-sided voltages: a kink cannot hide
         with np.errstate(invalid='ignore'):
             loss = float(phase.loss(current, dt, self.G)) if not stalled else float('inf')
         with np.errstate(invalid='ignore'):      # a stall: ∞ − ∞ times
@@ -336,7 +396,17 @@ class PhaseGrid:
         names = phase.VIOLATIONS if self.prob.suite.drive.unipolar else phase.VIOLATIONS[:-1]
         viol = {k: float(v[i]) for i, k in enumerate(names)}
         return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, float(t[-1]),
-                       float(landing_velocity(a, omega[-1])), float(a.r * omega[self.i_far]), stalled, viol)
+                       float(landing_velocity(a, omega[-1])), float(a.r * omega[self.i_far]), stalled, viol, v_peak)
+
+    @staticmethod
+    def node_slope(slope):
+        """dI/dθ at the nodes of the piecewise-linear current: the mean of its two one-sided
+        slopes (one-sided at the ends).  Not a central difference of the node values, which
+        on a non-uniform grid weights the neighbours by distance and flattens a kink."""
+        s = np.empty(slope.size + 1)
+        s[0], s[-1] = slope[0], slope[-1]
+        s[1:-1] = 0.5 * (slope[:-1] + slope[1:])
+        return s
 
     def voltages(self, current, thdot, slope=None):
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the

@@ -1,8 +1,8 @@
 """The planner node: rclpy wiring around the PlannerFrontEnd (frontend.py).
 
-    ros2 run ctamd_planner planner_node --ros-args --params-file planner.yaml
+    ros2 run ctamd_planner planner --ros-args --params-file planner.yaml
 
-Service ``plan_trajectory`` (ctamd_interfaces/srv/PlanTrajectory), topic
+Service ``~/plan_trajectory`` (/planner/plan_trajectory) (ctamd_interfaces/srv/PlanTrajectory), topic
 ``planned_trajectory`` (ctamd_interfaces/msg/ValveTrajectory, RELIABLE +
 TRANSIENT_LOCAL, one publisher per (valve kind, direction) so the latest plans
 of every pair reach late joiners).  See the package README for parameters.
@@ -26,7 +26,7 @@ from ctamd_interfaces.srv import PlanTrajectory
 from ctamd_model import ParameterError
 from ctamd_runtime.run import declare_schema, run_node
 
-from . import converters, parameters
+from . import converters, map_file, parameters
 from .cache import PlanCache, default_cache_dir, planner_version
 from .frontend import PlannerFrontEnd
 from .phase_plane import DIRECTIONS, VALVE_KINDS
@@ -44,6 +44,8 @@ class PlannerNode(Node):
         cache_dir = parameters.cache_dir(p, default_cache_dir())
         cache = PlanCache(cache_dir)
         svc = PlannerService(suite, cache, cfg, log=log.info)
+        if p['map_file']:   # before the presolve starts: the map's plans are cache hits (MapFileError: exit 2)
+            log.info(map_file.install_file(p['map_file'], svc).summary(p['map_file']))
         self.core = PlannerFrontEnd(svc, SolveScheduler(svc, workers=p['solver_threads']), fe, log,
                                     publish=self._publish, to_request=converters.plan_request)
         self.executor_threads = fe.executor_threads
@@ -57,7 +59,7 @@ class PlannerNode(Node):
         # services default to KEEP_LAST 10: a burst of requests would lose all but ~10
         srv_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['service_queue_depth'],
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        self.srv = self.create_service(PlanTrajectory, 'plan_trajectory', self._on_request, qos_profile=srv_qos,
+        self.srv = self.create_service(PlanTrajectory, '~/plan_trajectory', self._on_request, qos_profile=srv_qos,
                                        callback_group=ReentrantCallbackGroup())
         if cache.errors:
             log.warning(f'{len(cache.errors)} unreadable cache entries ignored')
