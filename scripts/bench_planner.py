@@ -10,8 +10,8 @@
 --solves: per speed, one Nelder–Mead solve straight on the phase plane (no service,
 no cache), cold (generic start; median wall and CPU time of 3) and warm-started
 from the next faster speed's solution, its evaluations and loss, and the gap to
-the reference optimum (solver --reference: 'reference', SLSQP, which still pins
-I = 0 past the far hump, or 'collocation' where registered).
+the collocation optimum (--yardstick reference: the SLSQP one, which still pins
+I = 0 past the far hump).
 
 Table (direction --direction, default opening; the model of --model-file or
 ctamd_model's defaults): ohmic loss of the cubic baseline, of Nelder–Mead and
@@ -210,9 +210,10 @@ def print_latency(lat):
 
 
 # -- solver timing -------------------------------------------------------------------------------
-def solve_timing(suite, grid, direction, budget, gas_force=0.0, repeats=3, log=print):
+def solve_timing(suite, grid, direction, budget, gas_force=0.0, repeats=3, log=print, yardstick='collocation'):
     from ctamd_planner.optimiser import nelder_mead
     from ctamd_planner.phase_plane import PhaseGrid, Problem
+    from ctamd_planner.collocation import collocation_optimum
     from ctamd_planner.reference import reference_optimum
     kind = 'exhaust' if gas_force > 0 else 'intake'
     rows, prev = [], None
@@ -233,8 +234,13 @@ def solve_timing(suite, grid, direction, budget, gas_force=0.0, repeats=3, log=p
         best = min((x for x in (r, rw if prev is not None else None) if x is not None and x.profile.feasible),
                    key=lambda x: x.profile.loss, default=r)
         prev = best.x
-        ref = reference_optimum(g, starts=[])
-        row['reference'] = ref.profile.loss if ref.success and ref.profile.feasible else float('nan')
+        if yardstick == 'collocation':
+            ref = collocation_optimum(g, starts=[best.current], time_limit=300.0)
+            ok = ref.success and ref.profile is not None and ref.profile.feasible
+        else:
+            ref = reference_optimum(g, starts=[])
+            ok = ref.success and ref.profile.feasible
+        row['reference'] = ref.profile.loss if ok else float('nan')
         row['gap'] = best.profile.loss / row['reference'] - 1.0
         log(f'[bench] {rpm:g} rpm: cold {row["cold_wall"]:.2f} s {r.evaluations} evals {r.profile.loss:.5g} J')
         rows.append(row)
@@ -244,7 +250,7 @@ def solve_timing(suite, grid, direction, budget, gas_force=0.0, repeats=3, log=p
 def print_timing(rows, direction, budget, gas_force):
     gas = f', exhaust against {gas_force:g} N' if gas_force > 0 else ''
     print(f'\nNelder–Mead solves, {direction}ing{gas}, budget {budget} (cold: median of 3; warm: from the next '
-          'faster speed); reference: SLSQP (I = 0 past the hump, a subset problem)')
+          'faster speed); reference: the collocation optimum (--yardstick reference: SLSQP, I = 0 past the hump)')
     fmt = '{:>6} {:>10} {:>9} {:>8} {:>10} {:>10} {:>8} {:>10} {:>10} {:>7}'
     print(fmt.format('rpm', 'cold wall', 'cold cpu', 'evals', 'loss J', 'warm wall', 'evals', 'warm J',
                      'ref J', 'gap %'))
@@ -277,11 +283,13 @@ def main(argv=None):
     ap.add_argument('--skip-latency', action='store_true')
     ap.add_argument('--json', help='write the rows and latencies here')
     ap.add_argument('--solves', action='store_true', help='solver timing and gaps only (no service, no node)')
+    ap.add_argument('--yardstick', choices=('collocation', 'reference'), default='collocation',
+                    help='--solves: the optimum the gap is measured to')
     a = ap.parse_args(argv)
 
     suite = SuiteParams.from_yaml(a.model_file) if a.model_file else SuiteParams()
     if a.solves:
-        rows = solve_timing(suite, a.grid, a.direction, a.max_evaluations, a.gas_force)
+        rows = solve_timing(suite, a.grid, a.direction, a.max_evaluations, a.gas_force, yardstick=a.yardstick)
         print_timing(rows, a.direction, a.max_evaluations, a.gas_force)
         if a.json:
             Path(a.json).write_text(json.dumps({'solves': rows}, indent=1, default=float))
