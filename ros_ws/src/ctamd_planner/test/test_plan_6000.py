@@ -70,14 +70,12 @@ def test_forward_simulation_meets_the_paper_limits(solved):
     t595 = float(t_5_95(ts, x, a.full_lift))
     assert t595 <= 3.5e-3
     assert t595 == pytest.approx(plan.metrics()['t_5_95'], rel=1e-2)
-    # landing: the simulated valve reaches the stop at ≤ 0.3 m/s.  Since the hump crossing is an
-    # inequality and the current brakes past the hump, the plan lands ON the limit (0.3 m/s): the
-    # open-loop replay of its sampled voltage lands within 1.5 % of it (closed loop the driver
-    # tracks the plan).
+    # landing: the simulated valve reaches the stop at ≤ 0.3 m/s (the plan lands at
+    # (1 − landing_margin)·0.3: braking past the hump puts it on its landing limit)
     k = np.nonzero(th >= a.theta_m_stop)[0]
     v_land = a.r * om[k[0]] if k.size else a.r * om[-1]
-    assert nm.profile.landing_velocity <= 0.3 * (1 + 1e-6)
-    assert 0 < v_land <= 0.3 * 1.015
+    assert nm.profile.landing_velocity <= 0.3 * (1 - prob.landing_margin) * (1 + 1e-6)
+    assert 0 < v_land <= 0.3
     # one current sign in simulation too
     # One current sign while the plan drives the coil.  Past the far hump the
     # plan's current is zero and its voltage is just the planned back-EMF, so

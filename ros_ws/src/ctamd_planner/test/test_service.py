@@ -277,13 +277,11 @@ def test_exhaust_gas_force_is_planned_for(solved, cache_dir):
     th, om, _ = sol.sol(ts)
     x = lift(a, th)
     xp = np.interp(ts, smp['time'], smp['lift'])
-    # Open loop (the voltage replayed, no feedback) to half lift.  With the breakaway kick (a ~60 A
-    # push off the seat decaying within ~1 % of the stroke) the served central-difference voltage
-    # samples drift open loop: before it the replay matched to 95 % lift within 0.2 mm and landed;
-    # now it is within 1 mm to half lift and falls short of 95 %.  Issue 10's honest served
-    # voltages (the coil equation over each control step) are the fix; the driver closes the loop.
-    on = ts <= np.interp(0.5 * a.full_lift, smp['lift'], smp['time'])
-    assert np.max(np.abs(x[on] - xp[on])) < 1e-3
+    on = ts <= np.interp(0.95 * a.full_lift, smp['lift'], smp['time'])   # to 95 % lift, as test_plan_6000
+    assert np.max(np.abs(x[on] - xp[on])) < 2e-4
+    assert float(t_5_95(ts, x, a.full_lift)) == pytest.approx(m['t_5_95'], rel=5e-2)
+    k = np.nonzero(th >= a.theta_m_stop)[0]
+    assert k.size and 0.0 < a.r * om[k[0]] <= prob.suite.limits.landing_velocity_max
     # without the planned-for gas force the same voltage would overshoot: the gas is really in the plan
     free = simulate_voltage(a, smp['time'], smp['voltage'], smp['theta_m'][0], smp['current'][0],
                             smp['time'][-1], held=True)
