@@ -310,7 +310,6 @@ class BernsteinShape:
 
     def __init__(self, grid: PhaseGrid, degree: int = 6, compiled: bool = True):
         self.g = grid
-        self.passes = 3
         self.degree = degree
         self.compiled = compiled and _score_c is not None
         a = grid.a
@@ -329,7 +328,7 @@ class BernsteinShape:
         self.sign = grid.prob.sign
         self.n = 2 * degree + 1 + KICK_PARAMETERS + TAIL_DEGREE
         S = np.zeros(S_SIZE)
-        S[S_DEGREE], S[S_TAIL], S[S_SIGN], S[S_PASSES] = degree, TAIL_DEGREE, self.sign, self.passes
+        S[S_DEGREE], S[S_TAIL], S[S_SIGN], S[S_PASSES] = degree, TAIL_DEGREE, self.sign, 3
         S[S_VHI] = SLEW_VOLTAGE * (-grid.vlo if self.sign < 0 else grid.vhi)
         S[S_VLO] = SLEW_VOLTAGE * (-grid.vhi if self.sign < 0 else grid.vlo)
         S[S_START_MAX] = grid.start_current_max
@@ -339,6 +338,21 @@ class BernsteinShape:
         self.dth = np.ascontiguousarray(grid.dth, dtype=float)
         self.P = np.ascontiguousarray(grid.P, dtype=float)
         self._check = getattr(grid, '_check', None)    # a GuardedGrid's cancel/deadline check
+
+    @property
+    def passes(self) -> int:
+        """Slew-limit/brake-scale fixed-point passes (the kernel reads them from the pack S)."""
+        return int(self.S[S_PASSES])
+
+    @passes.setter
+    def passes(self, n: int):
+        self.S = self.S.copy()          # a copied shape must not change its original's pack
+        self.S[S_PASSES] = n
+
+    @staticmethod
+    def degree_of(n_parameters: int) -> int:
+        """The polynomial degree of a parameter vector of this many numbers."""
+        return (int(n_parameters) - 1 - KICK_PARAMETERS - TAIL_DEGREE) // 2
 
     def initial(self) -> np.ndarray:
         """A generic start: a strong push off the contact, a mild brake, a little hump excess."""
