@@ -125,6 +125,7 @@ class Shapes:
         g.prob = prob
         g.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
         g.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
+        g.G = g.pack()                   # the compiled kernels read the limits from the pack
         shape = copy.copy(base[1])
         shape.g = g
         # converge the brake scale's fixed point (the optimiser's 3 passes leave an interpolated
@@ -134,7 +135,7 @@ class Shapes:
 
 
 def degree_of(x) -> int:
-    return (np.asarray(x).size - 1) // 2
+    return BernsteinShape.degree_of(np.asarray(x).size)
 
 
 def evaluate_x(shape: BernsteinShape, x):

@@ -44,9 +44,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctamd_model import (LIFT_LEVELS, SuiteParams, cogging_potential, landing_velocity, lift, ohmic_increment,
+from ctamd_model import (LIFT_LEVELS, SuiteParams, cogging_potential, landing_velocity, lift,
                          theta_m_from_lift, torque_factor, torque_maps)
-from ctamd_model import equations as eq
+from ctamd_model import phase
 
 from .errors import Infeasible, InvalidRequest
 
@@ -67,7 +67,8 @@ class Problem:
     hump_velocity: float = 0.12          # m/s, planned speed over the far hump
     gas_force_peak: float = 0.0          # N, opposing opening (exhaust/open only)
     gas_force_decay: float = 5.0e-4      # s
-    time_margin: float = 0.005           # plan to (1 − margin)·limit: a verified plan keeps slack
+    time_margin: float = 0.002           # plan to (1 − margin)·limit: 2× the driver's measured timing error
+    landing_margin: float = 0.03         # plan to land at (1 − margin)·limit: closed loop lands up to ~2 % above plan
     precharge_time: float = 2.0e-5       # s, coil pre-charge allowed while the contact still holds
     n_grid: int = 480                    # phase-plane intervals over the powered stroke
 
@@ -89,6 +90,8 @@ class Problem:
                                  f'limit {self.suite.limits.landing_velocity_max} m/s')
         if not 0 <= self.time_margin < 0.2:
             raise InvalidRequest(f'time_margin must be in [0, 0.2), got {self.time_margin}')
+        if not 0 <= self.landing_margin < 0.5:
+            raise InvalidRequest(f'landing_margin must be in [0, 0.5), got {self.landing_margin}')
 
     # -- limits at this speed ------------------------------------------------
     @property
@@ -125,6 +128,7 @@ class Problem:
         return {'digest': self.suite.digest(), 'direction': self.direction, 'kind': self.valve_kind,
                 'hump_velocity': self.hump_velocity, 'gas_force_peak': self.gas_force_peak,
                 'gas_force_decay': self.gas_force_decay, 'time_margin': self.time_margin,
+                'landing_margin': self.landing_margin,
                 'precharge_time': self.precharge_time,
                 'n_grid': self.n_grid}
 
@@ -228,7 +232,7 @@ class PhaseGrid:
         self.vlo, self.vhi = prob.voltage_bounds
         self.vbus = prob.suite.drive.bus_voltage
         self.imax = prob.suite.drive.current_limit
-        self.landing_max = prob.suite.limits.landing_velocity_max
+        self.landing_max = prob.suite.limits.landing_velocity_max * (1.0 - prob.landing_margin)
         # The contact carries the cogging torque and, at exhaust opening, the gas
         # force pressing the valve on its seat (docs/design.md §1.11): the coil current can
         # build up until the motor torque exceeds both.
@@ -240,41 +244,53 @@ class PhaseGrid:
         # bus can add in ``precharge_time`` (during which the valve moves negligibly).
         # The rise beyond that is limited by the voltage check like everywhere else.
         self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
+        self.G = self.pack()
+
+    def pack(self) -> np.ndarray:
+        """The float pack ctamd_model.phase reads (indices and limits of this grid)."""
+        G = np.zeros(phase.G_SIZE)
+        p, a = self.prob, self.a
+        G[phase.G_D] = self.d
+        G[phase.G_I5], G[phase.G_I95], G[phase.G_IFAR] = self.i5, self.i95, self.i_far
+        G[phase.G_T595], G[phase.G_TOTAL] = self.t595_lim, self.total_lim
+        G[phase.G_VLAND], G[phase.G_IMAX], G[phase.G_ISTART] = self.landing_max, self.imax, self.start_current_max
+        G[phase.G_VLO], G[phase.G_VHI], G[phase.G_VBUS] = self.vlo, self.vhi, self.vbus
+        G[phase.G_VHUMP], G[phase.G_R_ARM] = p.hump_velocity, a.r
+        G[phase.G_SIGN], G[phase.G_UNIPOLAR] = p.sign, float(p.suite.drive.unipolar)
+        G[phase.G_INV_J2], G[phase.G_J], G[phase.G_L], G[phase.G_RES] = 2.0 / a.J_eq, a.J_eq, a.L, a.R
+        G[phase.G_GAS], G[phase.G_INV_TAU] = p.gas_force_peak * a.r, 1.0 / p.gas_force_decay
+        return G
 
     # -- external torque ---------------------------------------------------
     def ext_torque(self, t, exp=np.exp):
-        """The gas torque at times t (exp: casadi's for the collocation's symbols)."""
-        p = self.prob
-        if p.gas_force_peak <= 0:
+        """The gas torque at times t (exp: casadi's for symbols, the same line)."""
+        if self.prob.gas_force_peak <= 0:
             return np.zeros_like(self.theta)
-        t = np.asarray(t) if exp is np.exp else t
-        return -p.gas_force_peak * exp(-t / p.gas_force_decay) * self.a.r
+        if exp is np.exp:
+            return phase.gas_torque(np.asarray(t, dtype=float), self.G)
+        return -self.G[phase.G_GAS] * exp(-t * self.G[phase.G_INV_TAU])
 
     def cumwork(self, torque):
-        """∫ torque dθ from the start, trapezoid on the grid (signed path)."""
+        """∫ torque dθ from the start, trapezoid on the grid (signed path); columns of a 2-D torque."""
         torque = np.asarray(torque, dtype=float)
-        dth = self.dth.reshape((-1,) + (1,) * (torque.ndim - 1))
-        w = np.zeros(torque.shape)
-        np.cumsum(0.5 * (torque[1:] + torque[:-1]) * dth, axis=0, out=w[1:])
-        return w
+        if torque.ndim == 1:
+            return phase.cumwork(torque, self.dth)
+        flat = torque.reshape(torque.shape[0], -1)
+        w = np.stack([phase.cumwork(np.ascontiguousarray(c), self.dth) for c in flat.T], axis=1)
+        return w.reshape(torque.shape)
 
     def times(self, omega):
-        om = omega[1:] + omega[:-1]
         with np.errstate(divide='ignore'):
-            dt = np.where(om > 0, 2.0 * np.abs(self.dth) / np.where(om > 0, om, 1.0), np.inf)
-        t = np.empty_like(self.theta)
-        t[0] = 0.0
-        np.cumsum(dt, out=t[1:])
-        return t, dt
+            return phase.times(omega, self.dth)
 
-    def required_far_work(self, w_ext_far):
-        """Electrical work to the far hump that gives ω(θ_far) = ω_far."""
-        return 0.5 * self.a.J_eq * self.omega_far ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
+    def required_far_work(self, w_ext_far, omega_far=None):
+        """Electrical work to the far hump that gives ω(θ_far) = omega_far (default: the minimum)."""
+        om = self.omega_far if omega_far is None else omega_far
+        return 0.5 * self.a.J_eq * om ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
 
     # -- evaluation --------------------------------------------------------
     def omega2_of(self, current, w_ext):
-        w = self.cumwork(self.kf * current)
-        return (2.0 / self.a.J_eq) * (self.U[0] - self.U + w + w_ext)
+        return phase.omega2(self.U, self.cumwork(self.kf * current), w_ext, self.G)
 
     def motion(self, current, ext):
         """(ω², |ω|, t, dt) along the path for a current and an external torque on the grid."""
@@ -283,7 +299,7 @@ class PhaseGrid:
         return (om2, omega, *self.times(omega))
 
     def evaluate(self, current, didtheta=None, ext=None) -> Profile:
-        """Integrate a current-on-grid (zeros past the far hump) into a Profile.
+        """Integrate a current on the grid into a Profile.
 
         ``ext`` is an optional external-torque array from a previous pass (the
         gas fixed point); None computes it by iterating here.
@@ -372,27 +388,15 @@ class PhaseGrid:
         vmax = max(float(np.max(v_r)), float(np.max(v_l)))
         vmin = min(float(np.min(v_r)), float(np.min(v_l)))
         v_peak = max(vmax, -vmin)                       # the one-sided voltages: a kink cannot hide
-        loss = float(np.sum(ohmic_increment(a.R, dt, current[:-1], current[1:]))) if not stalled else float('inf')
-        t595 = float(t[self.i95] - t[self.i5]) * (1.0 if self.d > 0 else -1.0)
-        dur = float(t[-1])
-        v_land = float(landing_velocity(a, omega[-1]))
-        v_far = float(a.r * omega[self.i_far])
-        # normalised constraint excesses (≤ 0 satisfied)
-        viol = {
-            't_5_95': t595 / self.t595_lim - 1.0,
-            'total_time': dur / self.total_lim - 1.0,
-            'landing_velocity': v_land / self.landing_max - 1.0,
-            'current_limit': float(np.max(np.abs(current))) / self.imax - 1.0,
-            'start_current': abs(float(current[0])) / self.start_current_max - 1.0,
-            'bus_voltage': max(vmax - self.vhi, self.vlo - vmin) / self.vbus,
-            # the far hump is crossed at least this fast (it latches robustly); braking after it is free
-            'hump_velocity': 1.0 - v_far / self.prob.hump_velocity,
-            'landing_current': abs(float(current[-1])) / self.imax,
-        }
-        if self.prob.suite.drive.unipolar:
-            viol['current_sign'] = float(np.max(-self.prob.sign * current)) / self.imax
-        return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, dur,
-                       v_land, v_far, stalled, viol, v_peak)
+        with np.errstate(invalid='ignore'):
+            loss = float(phase.loss(current, dt, self.G)) if not stalled else float('inf')
+        with np.errstate(invalid='ignore'):      # a stall: ∞ − ∞ times
+            v = phase.violations(current, omega, t, v_r, v_l, self.G)
+            t595 = float(t[self.i95] - t[self.i5]) * self.d
+        names = phase.VIOLATIONS if self.prob.suite.drive.unipolar else phase.VIOLATIONS[:-1]
+        viol = {k: float(v[i]) for i, k in enumerate(names)}
+        return Profile(self.theta, current, didtheta, om2, omega, t, volt, ext, loss, t595, float(t[-1]),
+                       float(landing_velocity(a, omega[-1])), float(a.r * omega[self.i_far]), stalled, viol, v_peak)
 
     @staticmethod
     def node_slope(slope):
@@ -404,16 +408,47 @@ class PhaseGrid:
         s[1:-1] = 0.5 * (slope[:-1] + slope[1:])
         return s
 
-    def voltages(self, current, thdot, slope):
+    def voltages(self, current, thdot, slope=None):
         """The coil voltage R·I + k_f·θ̇ at the nodes without its inductive part, and with the
         one-sided L·(dI/dθ)·θ̇ of the piecewise-linear current to the right (v_r, intervals'
         starts) and to the left (v_l, their ends): the voltage check uses both, so a kink (or a
-        steep ramp between two nodes) cannot hide from it."""
-        base = eq.coil_voltage(self.kf, thdot, current, 0.0, self.P)
-        L = self.a.L
-        return base, base[:-1] + L * slope * thdot[:-1], base[1:] + L * slope * thdot[1:]
+        steep ramp between two nodes) cannot hide from it.  ``slope``: the current's per
+        interval (None: from ``current``)."""
+        if slope is None:
+            current = np.asarray(current, dtype=float)
+            slope = np.diff(current) / self.dth
+        return phase.voltages(current, thdot, slope, self.kf, self.G, self.P)
 
     def stall_margin(self, om2):
         """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
         ref = self.omega_far ** 2
         return float(np.max((0.05 * ref - om2[1:]) / ref))
+
+
+MIRROR_TOL = 1e-12    # relative: the closing grid is the opening one mirrored to rounding
+
+
+def mirror_opening(prob: Problem) -> Problem | None:
+    """The opening problem whose plan, mirrored (θ → −θ, the same current along the path), is
+    this closing problem's plan — or None where the model is not mirror-symmetric.
+
+    The check is on the model as the planner sees it: the closing grid must be the opening grid
+    negated, with the torque factor odd and the cogging potential even on it (cogging and
+    electrical shapes, contacts and the 5/95 % lift angles), the same start-current cap, current
+    sign and limits; a gas force (opening only) breaks the symmetry."""
+    if prob.direction != 'close':
+        return None
+    op = prob.replace(direction='open')
+    if op.gas_force_peak > 0 or op.sign != prob.sign or op.voltage_bounds != prob.voltage_bounds:
+        return None
+    go, gc = PhaseGrid(op), PhaseGrid(prob)
+    if go.theta.shape != gc.theta.shape or (go.i5, go.i95, go.i_far) != (gc.i95, gc.i5, gc.i_far):
+        return None
+
+    def same(a, b):
+        return bool(np.all(np.abs(a - b) <= MIRROR_TOL * max(1.0, float(np.max(np.abs(b))))))
+    ok = (same(gc.theta, -go.theta) and same(gc.kf, -go.kf) and same(gc.U - gc.U[0], go.U - go.U[0])
+          and abs(gc.start_current_max - go.start_current_max) <= MIRROR_TOL * go.start_current_max
+          and (gc.t595_lim, gc.total_lim, gc.landing_max, gc.imax) == (go.t595_lim, go.total_lim, go.landing_max,
+                                                                       go.imax))
+    return op if ok else None

@@ -70,9 +70,11 @@ def test_forward_simulation_meets_the_paper_limits(solved):
     t595 = float(t_5_95(ts, x, a.full_lift))
     assert t595 <= 3.5e-3
     assert t595 == pytest.approx(plan.metrics()['t_5_95'], rel=1e-2)
-    # landing: the simulated valve reaches the stop at ≤ 0.3 m/s
+    # landing: the simulated valve reaches the stop at ≤ 0.3 m/s (the plan lands at
+    # (1 − landing_margin)·0.3: braking past the hump puts it on its landing limit)
     k = np.nonzero(th >= a.theta_m_stop)[0]
     v_land = a.r * om[k[0]] if k.size else a.r * om[-1]
+    assert nm.profile.landing_velocity <= 0.3 * (1 - prob.landing_margin) * (1 + 1e-6)
     assert 0 < v_land <= 0.3
     # one current sign in simulation too
     # One current sign while the plan drives the coil.  Past the far hump the
@@ -107,6 +109,8 @@ def test_plan_meets_every_limit(solved):
 
 def test_within_two_percent_of_reference(solved):
     prob, g, nm, ref, base, plan = solved
+    # The SLSQP reference still pins I = 0 past the far hump (a subset of the problem, since
+    # the hump crossing became an inequality with braking after it): Nelder–Mead, which may brake
+    # there, must not be above it (it is ~10 % below at 6000 rpm).
     assert ref.success, ref.message
-    assert ref.profile.loss <= nm.profile.loss * (1 + 1e-6)
     assert nm.profile.loss <= 1.02 * ref.profile.loss
