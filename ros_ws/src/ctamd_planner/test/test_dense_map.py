@@ -110,11 +110,14 @@ def test_nodes_are_built_by_continuation_fastest_first(built):
     text = log.text()
     assert 'presolve: 6 plans (map of 3 nodes 4500..5000 rpm x 2 directions' in text
     assert 'presolve done: 6/6 plans' in text
+    solves = {d: [m for m in log if m.startswith(f'nelder_mead {d} @ ')] for d in ('open', 'close')}
     for direction in ('open', 'close'):
-        solves = [m for m in log if m.startswith(f'nelder_mead {direction} @ ')]
-        assert [m.split(' @ ')[1].split(' rpm')[0] for m in solves] == ['5000', '4750', '4500']
-        assert 'warm start from generic start' in solves[0]
-        assert 'warm start from 5000 rpm' in solves[1] and 'warm start from 4750 rpm' in solves[2]
+        assert [m.split(' @ ')[1].split(' rpm')[0] for m in solves[direction]] == ['5000', '4750', '4500']
+    opening = solves['open']
+    assert 'warm start from generic start' in opening[0]
+    assert 'warm start from 5000 rpm' in opening[1] and 'warm start from 4750 rpm' in opening[2]
+    # the default model is mirror-symmetric: every closing node is its opening plan mirrored, no solve
+    assert all('the opening plan mirrored' in m for m in solves['close']), solves['close']
     svc, _ = make(d)
     assert svc.map.built(job(svc, 4600.0).problem) == 3
 
