@@ -60,7 +60,7 @@ class MapConfig:
     polish_evaluations: int = 1500     # Nelder–Mead budget of one polish
     max_polishes: int = 4              # polishes queued at once (a speed ramp asks for many speeds)
     refine: bool = True                # build: polish every interval's midpoint into a node too
-    chains: int = 2                    # continuation chains per direction (one per solve worker)
+    chains: int = 1                    # continuation chains per direction (1: a reproducible map)
 
     def __post_init__(self):
         if not (0 < self.min_rpm < self.max_rpm and math.isfinite(self.max_rpm)):

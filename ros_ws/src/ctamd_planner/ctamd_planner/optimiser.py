@@ -407,10 +407,11 @@ def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int 
                 tol: float = 2e-4, restart_evaluations: int = 3000) -> NMResult:
     """Minimise the ohmic loss with scipy's Nelder–Mead; x0 warm-starts (same degree).
 
-    The search starts from the better-scoring of x0 and the generic start; if it
-    ends infeasible it is run again, with a budget of its own, from the other
-    one (a warm start from a neighbour can lead into a region with no feasible
-    plan, e.g. the nominal plan for a strong gas force).
+    With a warm start x0, both x0 and the generic start are searched (each with the
+    budget) and the better feasible result is kept: a neighbour's plan can sit in a
+    poorer basin than the generic start (continuation down through the 4500–5000 rpm
+    knee stayed at 0.12 J where a cold start finds 0.021 J), or lead into a region with
+    no feasible plan (e.g. the nominal plan for a strong gas force).
     """
     shape = BernsteinShape(grid, degree)
     t0 = time.perf_counter()
@@ -427,8 +428,6 @@ def nelder_mead(grid: PhaseGrid, x0=None, degree: int = 6, max_evaluations: int 
         ok = prof is not None and prof.feasible
         if best is None or (ok, -f) > (best[0], -best[2]):
             best = (ok, x, f, cur, prof)
-        if ok:
-            break
     _, best_x, best_f, cur, prof = best
     return NMResult(best_x, cur, prof, n_eval, time.perf_counter() - t0, restarts, best_f)
 

@@ -56,6 +56,9 @@ SCHEMA = Schema('planner', (
     Param('map.polish_evaluations', 1500, 'Nelder–Mead evaluation budget of one polish', lo=10, hi=1000000),
     Param('map.refine', True, 'after the nodes, polish every interval midpoint into a node too (the spacing '
           'halved for ~1/4 of the build time)'),
+    Param('map.chains', 1, 'continuation chains per direction in the map build. 1: every node warm-starts '
+          'from its faster neighbour, so one model gives the same map on every run; more chains use more '
+          'solve workers, but where a chain starts from then depends on timing', lo=1, hi=8),
     Param('map.max_polishes', 4, 'polishes queued at once (beyond: the served plan stays until asked again)',
           lo=1, hi=1000),
     Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
@@ -113,13 +116,13 @@ def front_end_config(cfg: dict) -> FrontEndConfig:
 
 
 def map_config(cfg: dict) -> MapConfig | None:
-    """The dense map's settings (None: map.enabled false); one continuation chain per solve worker."""
+    """The dense map's settings (None: map.enabled false)."""
     if not cfg['map.enabled']:
         return None
     return MapConfig(min_rpm=cfg['map.min_rpm'], max_rpm=cfg['map.max_rpm'], step_rpm=cfg['map.step_rpm'],
                      polish=cfg['map.polish'], polish_evaluations=cfg['map.polish_evaluations'],
                      max_polishes=cfg['map.max_polishes'], refine=cfg['map.refine'],
-                     chains=cfg['solver_threads'])
+                     chains=cfg['map.chains'])
 
 
 def cache_dir(cfg: dict, default: Path) -> Path:

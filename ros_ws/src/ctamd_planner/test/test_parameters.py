@@ -15,7 +15,7 @@ SCHEMA = parameters.SCHEMA
 
 def test_every_own_parameter_is_read_only_and_numbers_have_ranges():
     own = [p for p in SCHEMA if p.name not in SHARED]
-    assert len(own) == 29 and not SCHEMA.live
+    assert len(own) == 30 and not SCHEMA.live
     for p in own:
         if p.scalar_type in (int, float):
             assert p.lo is not None and p.hi is not None, p.name
