@@ -3,7 +3,7 @@
 
 Runs the main job (scripts/run_engine.sh) over a profile of holds, then, per
 held speed, compares the measured closed-loop ohmic loss per transition (the
-bag analysis's events.csv, events of the second half of each hold, when the
+bag analysis's events.csv, the later half of the events at each held speed, when the
 driver runs on the plan for that speed) with the loss of the exact plan at that
 speed: a full-budget Nelder–Mead solve of the same problem by the planner core,
 with no cache.  Prints a table; writes it as CSV next to the run.
@@ -34,14 +34,16 @@ def run_engine(speeds, hold, out: Path) -> Path:
 
 
 def measured(analysis: Path, speeds, hold) -> dict:
-    """rpm → (direction → [closed-loop ohmic loss per transition]) over the second half of each hold."""
+    """rpm → (direction → [closed-loop ohmic loss per transition]) of the events at that held speed
+    (within 1 rpm), the later half of them in the run's order (once the driver runs on the plan made
+    for that speed: its polish is asked for when the speed arrives)."""
     rows = list(csv.DictReader((analysis / 'events.csv').open()))
-    out = {s: {'open': [], 'close': []} for s in speeds}
-    for r in rows:
-        t = float(r['t_start'])
-        k = int(t // hold)
-        if k < len(speeds) and t - k * hold >= 0.5 * hold and abs(float(r['speed_rpm']) - speeds[k]) < 1.0:
-            out[speeds[k]][r['direction']].append(float(r['ohmic_loss']))
+    out = {}
+    for s in speeds:
+        for d in ('open', 'close'):
+            at = [float(r['ohmic_loss']) for r in rows
+                  if r['direction'] == d and abs(float(r['speed_rpm']) - s) < 1.0]
+            out.setdefault(s, {})[d] = at[len(at) // 2:]
     return out
 
 
@@ -53,7 +55,7 @@ def exact_losses(speeds, max_evaluations: int) -> dict:
     from ctamd_planner.cache import PlanCache
     res = {}
     with tempfile.TemporaryDirectory() as d:
-        svc = PlannerService(cache=PlanCache(d), cfg=ServiceConfig(max_evaluations=max_evaluations),
+        svc = PlannerService(cache=PlanCache(d), config=ServiceConfig(max_evaluations=max_evaluations),
                              log=lambda m: None)
         for s in speeds:
             res[s] = {}
@@ -70,7 +72,7 @@ def main(argv=None) -> int:
     ap.add_argument('--hold', type=float, default=0.2, help='engine time per hold, s')
     ap.add_argument('--out', type=Path, default=ROOT / 'runs' / 'held_speeds')
     ap.add_argument('--analysis', type=Path, help='analysis folder of an earlier run (no new run)')
-    ap.add_argument('--max-evaluations', type=int, default=15000, help='budget of the exact solves')
+    ap.add_argument('--max-evaluations', type=int, default=30000, help="budget of the exact solves (the engine YAML's)")
     a = ap.parse_args(argv)
     try:
         speeds = [float(s) for s in a.speeds.split(',')]
