@@ -53,9 +53,12 @@ def test_a_late_sim_and_driver_get_the_latched_speed(tmp_path, ros_domain, rclpy
     try:
         sim.start()
         drv.start()
-        ok = ros.spin_until(lambda: RPM in requested and RPM in commanded, TIMEOUT, alive=(sim, drv))
+        # the driver asks for the plan of its actual speed, made a half deadband above it (0.05 %)
+        asked = lambda: any(RPM <= r <= RPM * 1.0005 for r in requested)   # noqa: E731
+        ok = ros.spin_until(lambda: asked() and RPM in commanded, TIMEOUT, alive=(sim, drv))
         assert RPM in commanded, f'the sim never tracked the latched {RPM} rpm: {sorted(set(commanded))}\n{sim.tail()}'
-        assert RPM in requested, f'the driver never asked for {RPM} rpm plans: {sorted(set(requested))}\n{drv.tail()}'
+        assert asked(), \
+            f'the driver never asked for {RPM} rpm plans: {sorted(set(requested))}\n{drv.tail()}'
         assert ok
     finally:
         drv.stop()

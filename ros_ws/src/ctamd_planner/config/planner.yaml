@@ -26,7 +26,7 @@ planner:
     method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'collocation', 'baseline')
     sample_rate_hz: 20000.0                 # default trajectory sample rate (0 = control_rate_hz) [Hz] (0.0 … 1000000.0)
     hump_velocity: 0.12                     # planned valve speed over the far cogging hump [m/s] (0.01 … 0.29)
-    time_margin: 0.002                      # plans meet (1 − margin)·the time limits, so the tracked valve keeps slack (the driver's measured timing error is below 0.1 %) (0.0 … 0.19)
+    time_margin: 0.005                      # plans meet (1 − margin)·the time limits, so the tracked valve keeps slack (undisturbed the driver's timing error is below 0.1 %; with an unplanned 200 N gas force, friction and a 10 % cogging mismatch it reached 0.26 %) (0.0 … 0.19)
     max_evaluations: 15000                  # Nelder–Mead objective evaluation budget per solve (10 … 1000000)
     presolve: true                          # build the map (or solve the speed grid) in the background at start-up
     min_speed_rpm: 100.0                    # lowest engine speed accepted (below: INVALID_REQUEST) [rpm] (1.0 … 100000.0)

@@ -14,7 +14,7 @@ class ServiceConfig:
     method: str = 'nelder_mead'          # default method
     sample_rate_hz: float = 20000.0      # default sample rate (the driver's control rate)
     hump_velocity: float = 0.12          # m/s over the far hump (at least)
-    time_margin: float = 0.002           # plan to (1 − margin)·time limits: 2× the driver's measured timing error
+    time_margin: float = 0.005           # plan to (1 − margin)·time limits (the closed loop's timing error)
     max_evaluations: int = 15000         # Nelder–Mead budget
     min_speed_rpm: float = 100.0
     max_speed_rpm: float = 20000.0

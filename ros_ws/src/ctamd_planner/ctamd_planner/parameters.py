@@ -69,8 +69,9 @@ SCHEMA = Schema('planner', (
     Param('sample_rate_hz', 20000.0, 'default trajectory sample rate (0 = control_rate_hz)', unit='Hz',
           lo=0.0, hi=SAMPLE_RATE_RANGE[1]),
     Param('hump_velocity', 0.12, 'planned valve speed over the far cogging hump', unit='m/s', lo=0.01, hi=0.29),
-    Param('time_margin', 0.002, 'plans meet (1 − margin)·the time limits, so the tracked valve keeps slack '
-          '(the driver\'s measured timing error is below 0.1 %)', lo=0.0, hi=0.19),
+    Param('time_margin', 0.005, 'plans meet (1 − margin)·the time limits, so the tracked valve keeps slack '
+          '(undisturbed the driver\'s timing error is below 0.1 %; with an unplanned 200 N gas force, '
+          'friction and a 10 % cogging mismatch it reached 0.26 %)', lo=0.0, hi=0.19),
     Param('max_evaluations', 15000, 'Nelder–Mead objective evaluation budget per solve', lo=10, hi=1000000),
     Param('presolve', True, 'build the map (or solve the speed grid) in the background at start-up'),
     Param('min_speed_rpm', 100.0, 'lowest engine speed accepted (below: INVALID_REQUEST)', **SPEED),

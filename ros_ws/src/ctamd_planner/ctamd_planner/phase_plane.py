@@ -67,7 +67,7 @@ class Problem:
     hump_velocity: float = 0.12          # m/s, planned speed over the far hump
     gas_force_peak: float = 0.0          # N, opposing opening (exhaust/open only)
     gas_force_decay: float = 5.0e-4      # s
-    time_margin: float = 0.002           # plan to (1 − margin)·limit: 2× the driver's measured timing error
+    time_margin: float = 0.005           # plan to (1 − margin)·limit: the tracked valve's timing error under disturbance
     landing_margin: float = 0.03         # plan to land at (1 − margin)·limit: closed loop lands up to ~2 % above plan
     precharge_time: float = 2.0e-5       # s, coil pre-charge allowed while the contact still holds
     n_grid: int = 480                    # phase-plane intervals over the powered stroke
