@@ -9,6 +9,7 @@ starts anyway.  A map_file that cannot be read is a configuration error (exit 2)
 from __future__ import annotations
 
 import subprocess
+from contextlib import contextmanager
 
 import pytest
 
@@ -49,14 +50,23 @@ def _node(exe, d, map_dir, model=None):
                        ros_args=['--params-file', str(params)]), domain
 
 
-def test_the_node_serves_the_map_without_a_solve(have_ros, plan_map, tmp_path):
-    out, pm = plan_map
-    proc, domain = _node(have_ros, tmp_path, out)
+@contextmanager
+def _serving(exe, d, map_dir, model=None):
+    """A started planner node with the map, its client and its install line ('plan map ... installed')."""
+    proc, domain = _node(exe, d, map_dir, model)
     proc.start()
     client = Client(domain)
     try:
         assert client.wait_for_service(30.0), proc.log()
-        line = proc.wait_for_log(r'plan map .*installed', 10.0)
+        yield client, proc.wait_for_log(r'plan map .*installed', 10.0)
+    finally:
+        client.close()
+        proc.stop()
+
+
+def test_the_node_serves_the_map_without_a_solve(have_ros, plan_map, tmp_path):
+    out, pm = plan_map
+    with _serving(have_ros, tmp_path, out) as (client, line):
         assert '2 plans installed' in line and '0 skipped' in line, line
         for p in pm.points:
             r = client.call(engine_speed_rpm=p.rpm, timeout=60.0)
@@ -65,23 +75,12 @@ def test_the_node_serves_the_map_without_a_solve(have_ros, plan_map, tmp_path):
             assert r.from_cache and m.solve_wall_time == 0.0, r.message
             assert r.trajectory.method == 'nelder_mead' and m.evaluations == p.evaluations
             assert m.ohmic_loss == pytest.approx(p.loss, rel=1e-9)
-    finally:
-        client.close()
-        proc.stop()
 
 
 def test_a_map_of_another_model_is_skipped_with_the_reason(have_ros, plan_map, tmp_path):
     out, pm = plan_map
-    proc, domain = _node(have_ros, tmp_path, out, model={'model': {'actuator': {'R': 0.07}}})
-    proc.start()
-    client = Client(domain)
-    try:
-        assert client.wait_for_service(30.0), proc.log()
-        line = proc.wait_for_log(r'plan map .*installed', 10.0)
+    with _serving(have_ros, tmp_path, out, model={'model': {'actuator': {'R': 0.07}}}) as (_, line):
         assert '0 plans installed' in line and '2 model digest mismatch' in line, line
-    finally:
-        client.close()
-        proc.stop()
 
 
 def test_an_unreadable_map_file_is_a_configuration_error(have_ros, tmp_path):

@@ -202,27 +202,12 @@ class PlanCache:
             d.mkdir(parents=True, exist_ok=True)
             info = d / 'family.json'
             if not info.exists():
-                self._atomic_write(info, json.dumps({'version': self.version, 'method': method,
+                atomic_write(info, json.dumps({'version': self.version, 'method': method,
                                                      'problem': prob.key()}, indent=1,
                                                     default=float).encode())
-            self._atomic_write(d / f'{tag}.npz', entry.to_bytes())
+            atomic_write(d / f'{tag}.npz', entry.to_bytes())
         return entry
 
-    @staticmethod
-    def _atomic_write(path: Path, data: bytes):
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.' + path.name + '.', suffix='.tmp')
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
 
     def entries(self, prob: Problem, method: str) -> list[Entry]:
         """Every entry of this problem's family (all speeds), sorted by speed."""
@@ -241,3 +226,25 @@ class PlanCache:
             if d < dist:
                 best, dist = e, d
         return best
+
+
+_UMASK = os.umask(0o022)      # read the process umask (os.umask can only set it) and put it back
+os.umask(_UMASK)
+
+
+def atomic_write(path: Path, data: bytes, shared: bool = False):
+    """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then os.replace),
+    so a crash or a second writer never leaves a torn file.  ``shared``: readable as the umask
+    allows (mkstemp's 0600 would hide e.g. a plan map from other users)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.' + path.name + '.', suffix='.tmp')
+    try:
+        if shared:
+            os.fchmod(fd, 0o666 & ~_UMASK)
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -26,14 +26,13 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .cache import Entry
+from .cache import Entry, atomic_write
 from .errors import PlannerError
 from .phase_plane import DIRECTIONS, VALVE_KINDS
 from .request import PlanRequest
@@ -42,8 +41,6 @@ SCHEMA = 1
 META_FILE = 'map.json'
 ARRAYS_FILE = 'map.npz'
 STATUSES = Entry.STATUSES
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
 
 
 class MapFileError(ValueError):
@@ -195,10 +192,10 @@ class PlanMap:
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         blob = buf.getvalue()
-        _atomic_write(d / ARRAYS_FILE, blob)
+        atomic_write(d / ARRAYS_FILE, blob, shared=True)
         doc = {'meta': self.meta.to_dict(), 'meta_digest': self.meta.digest(),
                'arrays_sha256': hashlib.sha256(blob).hexdigest(), 'points': rows}
-        _atomic_write(d / META_FILE, json.dumps(doc, indent=1, allow_nan=False).encode())
+        atomic_write(d / META_FILE, json.dumps(doc, indent=1, allow_nan=False).encode(), shared=True)
         return d
 
     # -- reading ------------------------------------------------------------------
@@ -260,20 +257,6 @@ def _entry_from(m: dict | None, arrays: dict) -> Entry | None:
     if e.status not in STATUSES:
         raise MapFileError(f'entry status {e.status!r}')
     return e
-
-
-def _atomic_write(path: Path, data: bytes):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.' + path.name + '.', suffix='.tmp')
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)          # mkstemp's 0600 would hide the map from other users
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # -- serving from a map ----------------------------------------------------------------

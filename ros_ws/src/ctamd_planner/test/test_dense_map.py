@@ -60,17 +60,21 @@ class Inline:
         return [fn() for _, fn in calls]
 
 
+def presolve(svc, log, workers):
+    """The front end's start-up presolve (the map build) on a scheduler of ``workers`` threads."""
+    sched = SolveScheduler(svc, workers=workers)
+    try:
+        PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=True), log).presolve()
+    finally:
+        sched.shutdown()
+
+
 @pytest.fixture(scope='module')
 def built(tmp_path_factory):
     """The map's cache folder and the presolve log (opening and closing, one chain each)."""
     d = tmp_path_factory.mktemp('map')
     svc, log = make(d)
-    sched = SolveScheduler(svc, workers=2)
-    fe = PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=True), log)
-    try:
-        fe.presolve()
-    finally:
-        sched.shutdown()
+    presolve(svc, log, workers=2)
     return d, log
 
 
@@ -126,12 +130,7 @@ def test_a_cache_entry_at_a_node_speed_is_a_built_node(built, tmp_path):
     """Entries installed from elsewhere (a map file) are ordinary cache entries: not solved again."""
     d = shutil.copytree(built[0], tmp_path / 'cache')
     svc, log = make(d)
-    sched = SolveScheduler(svc, workers=1)
-    fe = PlannerFrontEnd(svc, sched, FrontEndConfig(presolve=True), log)
-    try:
-        fe.presolve()
-    finally:
-        sched.shutdown()
+    presolve(svc, log, workers=1)
     assert svc.stats['solves'] == 0
     assert sum('(nelder_mead, cached)' in m for m in log) == 6
 
