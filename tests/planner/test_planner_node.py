@@ -279,21 +279,12 @@ def test_parameters_are_described_with_type_range_and_read_only(planner):
 
 
 def test_presolve_logged_progress(planner):
-    assert wait_for_map(planner)
+    planner.proc.wait_for_log(r'presolve done: ', 300.0)
     log = planner.proc.log()
     assert 'presolve: 6 plans (map of 2 nodes 3000..3250 rpm + 1 midpoint polished x 2 directions' in log
     assert 'presolve done: 6/6 plans' in log
     assert 'presolve 1/6: ' in log and '(nelder_mead, cached)' in log       # 3000 rpm: a pre-solved node
     assert 'Traceback' not in log
-
-
-def wait_for_map(planner, timeout=300.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if 'presolve done: ' in planner.proc.log():
-            return True
-        time.sleep(0.2)
-    return False
 
 
 def test_a_speed_between_map_nodes_is_served_at_once_then_polished(planner):
@@ -302,7 +293,7 @@ def test_a_speed_between_map_nodes_is_served_at_once_then_polished(planner):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from ctamd_interfaces.msg import ValveTrajectory
-    assert wait_for_map(planner), planner.proc.log()[-3000:]
+    planner.proc.wait_for_log(r'presolve done: ', 300.0)
     c = planner.client
     got = []
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import pytest
 import yaml
 from rcl_interfaces.srv import GetParameters
+from rclpy.parameter import parameter_value_to_python
 
 from ctamd_testing.process import NodeProcess, executable_path, ros_env
 
@@ -34,10 +35,6 @@ EXTRA = {  # what a node needs to start quietly here (in the same section)
 RCLPY_SERVICES = {'describe_parameters', 'get_parameter_types', 'get_parameters', 'list_parameters',
                   'set_parameters', 'set_parameters_atomically', 'get_type_description'}   # every rclpy node's
 ROOT_SERVICES = {'/enable', '/reset_faults', '/set_fault', '/plan_trajectory'}
-
-
-def _value(v):
-    return v.integer_value if v.type == 2 else v.double_value if v.type == 3 else None
 
 
 def _start(tmp_path, domain, exe, ns: str = ''):
@@ -65,7 +62,7 @@ def test_a_node_run_without_remap_takes_its_section_and_serves_in_its_namespace(
             f'no node /{exe}; nodes: {sorted(_nodes(ros))}\n{node.log()}'
         cli = ros.client(GetParameters, f'/{exe}/get_parameters')
         got = ros.call(cli, GetParameters.Request(names=[key]), TIMEOUT, attempts=3).values[0]
-        assert _value(got) == value, f'{key} of the `{exe}:` section not applied: {got}\n{node.log()}'
+        assert parameter_value_to_python(got) == value, f'{key} of the `{exe}:` section not applied: {got}\n{node.log()}'
 
         def services():
             return {n for n, _ in ros.node.get_service_names_and_types_by_node(exe, '/')}

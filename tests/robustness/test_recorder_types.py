@@ -43,8 +43,7 @@ def _record_beside(other, tmp_path, ros, ros_domain):
         sim = NodeProcess(node_command('ctamd_sim', 'sim'), env, tmp_path / 'sim.log',
                           ['-p', 'mode:=free_run', '-p', 'valves.names:=[cyl1_intake_a]',
                            '-p', 'diagnostics_period:=0.2']).start()
-        real: list = []
-        ros.subscribe(DiagnosticArray, '/diagnostics', real.append)
+        real = ros.collect(DiagnosticArray, '/diagnostics')
         rec.wait_for_log(r'recording /diagnostics \[diagnostic_msgs/msg/DiagnosticArray\]', TIMEOUT)
         n0 = len(real)
         assert ros.spin_until(lambda: len(real) >= n0 + 10, TIMEOUT, alive=[sim, rec]), sim.log()

@@ -66,6 +66,9 @@ def bag_qos(q) -> Qos:
         liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
 
+TYPE_CHECK_EVERY = 20    # discovery ticks between two type checks of every topic (1 s at 0.05 s)
+
+
 class Recorder(Node):
     def __init__(self):
         super().__init__('recorder')
@@ -80,6 +83,7 @@ class Recorder(Node):
         self.subs = []
         self.types: dict[str, str] = {}       # topic -> the type it is recorded as
         self.guard = TypeGuard()
+        self.ticks = 0
         for topic, name in list(self.pending.items()):
             if name.lstrip('/') in SUBSCRIBED_AT_START:
                 self._subscribe(topic, suite_type(name), [], reliable=True)
@@ -98,34 +102,40 @@ class Recorder(Node):
         self.bag.writer.set_custom_data(MODEL_KEY, yaml.safe_dump(params.to_dict()))
 
     def _discover(self):
-        for topic, name in list(self.pending.items()):
-            infos = self.get_publishers_info_by_topic(topic)
-            if not infos:
-                continue
-            type_name = suite_type(name) or infos[0].topic_type     # outside the suite: the first one's
-            mine = [i for i in infos if i.topic_type == type_name]
-            if not mine:
-                continue                     # only wrong-typed publishers so far (reported below)
-            try:
-                cls = message_class(type_name)
-            except (ImportError, AttributeError, ValueError) as e:
-                self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
-                del self.pending[topic]
-                continue
-            self._subscribe(topic, type_name, [i.qos_profile for i in mine], cls=cls)
-        self._check_types()
-
-    def _check_types(self):
-        """Warn once about each publisher whose type is not the one its topic is recorded as."""
+        """Subscribe pending topics as their publishers appear (every tick) and check every topic's
+        publishers' types (every TYPE_CHECK_EVERY ticks): one graph query per topic visited."""
+        self.ticks += 1
+        check_all = self.ticks % TYPE_CHECK_EVERY == 1
         for topic, name in self.watched.items():
-            recorded = self.types.get(topic) or suite_type(name)
-            if recorded is None:
+            if topic not in self.pending and not check_all:
                 continue
-            pubs = [(f'{i.node_namespace.rstrip("/")}/{i.node_name}', i.topic_type)
-                    for i in self.get_publishers_info_by_topic(topic)
-                    if i.node_name != UNKNOWN_NODE]       # its node is not discovered yet: next time
-            for line in self.guard.check(topic, recorded, pubs):
-                self.get_logger().warning(line)
+            infos = self.get_publishers_info_by_topic(topic)
+            if topic in self.pending and infos:
+                self._adopt(topic, name, infos)
+            self._check_types(topic, name, infos)
+
+    def _adopt(self, topic, name, infos):
+        type_name = suite_type(name) or infos[0].topic_type     # outside the suite: the first one's
+        mine = [i for i in infos if i.topic_type == type_name]
+        if not mine:
+            return                       # only wrong-typed publishers so far (reported by the check)
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as e:
+            self.get_logger().error(f'cannot record {topic}: type {type_name} unknown ({e})')
+            del self.pending[topic]
+            return
+        self._subscribe(topic, type_name, [i.qos_profile for i in mine], cls=cls)
+
+    def _check_types(self, topic, name, infos):
+        """Warn once about each publisher whose type is not the one its topic is recorded as."""
+        recorded = self.types.get(topic) or suite_type(name)
+        if recorded is None:
+            return
+        pubs = [(f'{i.node_namespace.rstrip("/")}/{i.node_name}', i.topic_type)
+                for i in infos if i.node_name != UNKNOWN_NODE]       # its node is not discovered yet: next time
+        for line in self.guard.check(topic, recorded, pubs):
+            self.get_logger().warning(line)
 
     def _subscribe(self, topic, type_name, offered, reliable=False, cls=None):
         cls = cls or message_class(type_name)

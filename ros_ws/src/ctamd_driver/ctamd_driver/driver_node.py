@@ -181,14 +181,9 @@ class DriverNode(Node):
 
     def _on_plan(self, fut, r):
         try:
-            resp = fut.result()
-        except Exception as e:  # noqa: BLE001 - a failed call must never take the node down
-            self.plans.failed(r, e, time.monotonic())
-            return
-        try:
-            answer = convert.plan_answer(resp, r)
-        except Exception as e:  # noqa: BLE001 - a malformed answer is a failed request, never one in flight for ever
-            self.plans.failed(r, e, time.monotonic())
+            answer = convert.plan_answer(fut.result(), r)
+        except Exception as e:  # noqa: BLE001 - a failed call or a malformed answer is a failed request,
+            self.plans.failed(r, e, time.monotonic())      # never the node's end nor one in flight for ever
             return
         try:
             self._checker.submit(self._check, r, answer)

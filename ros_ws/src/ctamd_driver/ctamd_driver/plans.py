@@ -34,6 +34,7 @@ from ctamd_model import ActuatorParams, DriveParams, ValveLimits, landing_veloci
 from ctamd_model import external_torque as torque_left_over   # 'external_torque' names a parameter here
 from ctamd_model.metrics import t_5_95
 
+from .parameters import default
 from .timing import DIRECTIONS, KINDS
 
 
@@ -342,7 +343,8 @@ class ReplanPolicy:
     ``now`` is any monotonic clock in seconds, supplied by the caller.
     """
 
-    def __init__(self, store: PlanStore, deadband_rpm=2.0, deadband_frac=0.0005, request_timeout=5.0,
+    def __init__(self, store: PlanStore, deadband_rpm=default('plans.deadband_rpm'),
+                 deadband_frac=default('plans.deadband_frac'), request_timeout=5.0,
                  retry_min=0.5, retry_max=8.0, prefetch_rpm=(6000.0,), kinds=KINDS):
         self.store = store
         self.deadband_rpm, self.deadband_frac = float(deadband_rpm), float(deadband_frac)

@@ -249,13 +249,11 @@ def critical(what: str):
 
 
 def _cleanup(steps):
-    """Run each (function, argument) of ``steps`` (None: skipped); re-raise the first exception at the end."""
+    """Run each zero-argument callable of ``steps``; re-raise the first exception at the end."""
     first = None
     for step in steps:
-        if step is None:
-            continue
         try:
-            step[0](step[1])
+            step()
         except BaseException as e:     # noqa: BLE001 - the later steps must still run
             if first is not None:
                 traceback.print_exception(e)
@@ -305,10 +303,16 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     finally:
         try:
             # every clean-up step runs even if an earlier one raised; the first error is re-raised after
-            _cleanup([(on_stop, node) if node is not None and on_stop is not None else None,
-                      (lambda ex: ex.shutdown(timeout_sec=2.0), executor) if executor is not None else None,
-                      (on_exit, node) if node is not None and on_exit is not None else None,
-                      (lambda n: n.destroy_node(), node) if node is not None else None])
+            steps = []
+            if node is not None and on_stop is not None:
+                steps.append(lambda: on_stop(node))
+            if executor is not None:
+                steps.append(lambda: executor.shutdown(timeout_sec=2.0))
+            if node is not None and on_exit is not None:
+                steps.append(lambda: on_exit(node))
+            if node is not None:
+                steps.append(node.destroy_node)
+            _cleanup(steps)
         finally:
             rclpy.try_shutdown()
             _stop = None
