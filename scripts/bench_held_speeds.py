@@ -19,7 +19,6 @@ import csv
 import statistics
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +32,7 @@ def run_engine(speeds, hold, out: Path) -> Path:
     return out / 'nelder_mead' / 'analysis'
 
 
-def measured(analysis: Path, speeds, hold) -> dict:
+def measured(analysis: Path, speeds) -> dict:
     """rpm → (direction → [closed-loop ohmic loss per transition]) of the events at that held speed
     (within 1 rpm), the later half of them in the run's order (once the driver runs on the plan made
     for that speed: its polish is asked for when the speed arrives)."""
@@ -52,17 +51,15 @@ def exact_losses(speeds, max_evaluations: int) -> dict:
     from ctamd_planner.config import ServiceConfig
     from ctamd_planner.request import PlanRequest
     from ctamd_planner.service import PlannerService
-    from ctamd_planner.cache import PlanCache
     res = {}
-    with tempfile.TemporaryDirectory() as d:
-        svc = PlannerService(cache=PlanCache(d), config=ServiceConfig(max_evaluations=max_evaluations),
-                             log=lambda m: None)
-        for s in speeds:
-            res[s] = {}
-            for direction in ('open', 'close'):
-                served = svc.plan(PlanRequest(float(s), 'intake', direction))
-                res[s][direction] = served.metrics['ohmic_loss']
-                print(f'exact plan {direction} @ {s:g} rpm: {1e3 * res[s][direction]:.3f} mJ', flush=True)
+    # a memory-only cache, and no yardstick solves: only the plans' own losses are wanted
+    svc = PlannerService(config=ServiceConfig(max_evaluations=max_evaluations, yardstick=False), log=lambda m: None)
+    for s in speeds:
+        res[s] = {}
+        for direction in ('open', 'close'):
+            served = svc.plan(PlanRequest(float(s), 'intake', direction))
+            res[s][direction] = served.metrics['ohmic_loss']
+            print(f'exact plan {direction} @ {s:g} rpm: {1e3 * res[s][direction]:.3f} mJ', flush=True)
     return res
 
 
@@ -80,7 +77,7 @@ def main(argv=None) -> int:
         print(f'bench_held_speeds: --speeds must be numbers, got {a.speeds!r}', file=sys.stderr)
         return 2
     analysis = a.analysis or run_engine(speeds, a.hold, a.out)
-    meas = measured(analysis, speeds, a.hold)
+    meas = measured(analysis, speeds)
     exact = exact_losses(speeds, a.max_evaluations)
     rows = []
     print(f"\n{'rpm':>6} {'dir':>5} {'events':>6} {'closed loop mJ':>15} {'exact plan mJ':>14} {'ratio':>7}")

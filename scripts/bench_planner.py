@@ -330,13 +330,13 @@ def main_map(argv):
     ap.add_argument('--deadband-speeds', type=float, nargs='*', default=[3000.0, 4000.0, 5000.0, 6000.0, 7000.0])
     ap.add_argument('--deadband-fractions', type=float, nargs='*', default=[0.001, 0.002, 0.005, 0.01, 0.02])
     ap.add_argument('--refine', action='store_true',
-                    help='polish the midpoint of every node interval first (halves the spacing with polishes); '
-                         'then measure at 1/4 and 3/4 of each interval (the new intervals\' midpoints)')
+                    help='build with map.refine (every interval midpoint polished into a node, halving the '
+                         'spacing); then measure at 1/4 and 3/4 of each interval (the new intervals\' midpoints)')
     ap.add_argument('--quiet', action='store_true', help="no planner log lines")
     ap.add_argument('--json', help='write the rows here')
     a = ap.parse_args(argv)
     cache_dir = a.cache_dir or tempfile.mkdtemp(prefix='ctamd_bench_map_')
-    mc = MapConfig(a.min_rpm, a.max_rpm, a.step_rpm, polish=False, chains=a.workers)
+    mc = MapConfig(a.min_rpm, a.max_rpm, a.step_rpm, polish=False, chains=a.workers, refine=a.refine)
     svc, sched = map_service(cache_dir, mc, a.max_evaluations,
                              log=None if a.quiet else (lambda m: print(f'[planner] {m}', flush=True)))
     out = {}
@@ -360,16 +360,7 @@ def main_map(argv):
     else:
         fractions = (0.25, 0.5, 0.75)
         if a.refine:
-            svc.map.cancel = None          # the build's scheduler is shut down; polish here, in this thread
-            t0 = time.perf_counter()
-            for d in a.directions:
-                for lo, hi in zip(svc.map.nodes[:-1], svc.map.nodes[1:]):
-                    job = svc.resolve(PlanRequest(0.5 * (lo + hi), 'intake', d))
-                    s = svc.map.serve(job)
-                    if s is not None and svc.cache.get(job.problem, 'nelder_mead') is None:
-                        svc.map.polish(job, s.plan.extra['x'])
-            print(f'refined: midpoints polished in {time.perf_counter() - t0:.1f} s')
-            fractions = (0.25, 0.75)
+            fractions = (0.25, 0.75)       # the build polished every midpoint into a node (map.refine)
         rows = interpolation_rows(svc, a.directions, fractions, budget=a.exact_evaluations)
         print('\nserved in-between plan vs a Nelder–Mead at that exact speed (warm-started from the upper node):')
         print(f'{"dir":>5} {"rpm":>7} {"served J":>10} {"exact J":>10} {"ratio":>7}  served as')

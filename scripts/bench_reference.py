@@ -63,7 +63,7 @@ def main():
     ap.add_argument('--gas-force', type=float, default=150.0)
     ap.add_argument('--repeat', type=int, default=3, help='collocation solves per speed for the median wall time')
     ap.add_argument('--max-evaluations', type=int, default=15000, help='Nelder–Mead budget')
-    ap.add_argument('--time-margin', type=float, default=0.002)
+    ap.add_argument('--time-margin', type=float, default=Problem.time_margin, help="default: the planner's")
     a = ap.parse_args()
     suite = SuiteParams()
     mk = lambda rpm, d='open', **kw: Problem(suite, rpm, d, time_margin=a.time_margin, **kw)   # noqa: E731

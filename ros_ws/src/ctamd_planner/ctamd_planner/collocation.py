@@ -64,7 +64,7 @@ class CollocationResult:
 class Collocation:
     """The NLP of one PhaseGrid, built once; :meth:`solve` runs IPOPT from a start current."""
 
-    def __init__(self, g: PhaseGrid, max_iter: int = 1000, time_limit: float = 60.0):
+    def __init__(self, g: PhaseGrid):
         self.g = g
         a, p = g.a, g.prob
         n = g.theta.size
@@ -176,7 +176,7 @@ def collocation_optimum(grid: PhaseGrid, starts=(), time_limit: float = 120.0, m
     if ``generic``) and keep the best whose PhaseGrid evaluation is feasible.  ``time_limit``
     bounds the whole call (each IPOPT run gets what is left)."""
     t0 = time.perf_counter()
-    col = Collocation(grid, max_iter=max_iter, time_limit=time_limit)
+    col = Collocation(grid)
     inits = [col.initial(s) for s in starts]
     if generic or not inits:
         inits.append(col.initial(col.generic()))

@@ -100,10 +100,9 @@ def interpolation_weight(lo: float, hi: float, rpm: float) -> float:
 class Shapes:
     """PhaseGrid and BernsteinShape of a problem at any speed without building them again (~3 ms).
 
-    The angle grid, torque maps and shape basis do not depend on the engine speed; of
-    PhaseGrid's fields only the problem and its two time limits do (PhaseGrid.__init__):
-    a copy of the problem's grid with those replaced is that speed's grid
-    (test_dense_map checks it evaluates as a fresh one).
+    The angle grid, torque maps and shape basis do not depend on the engine speed:
+    PhaseGrid.at_speed gives that speed's grid (test_dense_map checks it evaluates as a
+    fresh one), and a copy of the shape points at it.
     """
 
     MEMO = 64
@@ -121,11 +120,7 @@ class Shapes:
             if len(self._base) >= self.MEMO:
                 self._base.clear()
             self._base[k] = base
-        g = copy.copy(base[0])
-        g.prob = prob
-        g.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
-        g.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
-        g.G = g.pack()                   # the compiled kernels read the limits from the pack
+        g = base[0].at_speed(prob)
         shape = copy.copy(base[1])
         shape.g = g
         # converge the brake scale's fixed point (the optimiser's 3 passes leave an interpolated
@@ -204,22 +199,22 @@ class DenseMap:
             return s
         prob = job.problem
         own = self.svc.cache.get(prob, METHOD)
+        s = x0 = None
         if own is not None and own.status == 'ok' and own.current is not None:
             # a polish that stopped on its budget: not final for a full solve, but the best at this speed
             s = self._from_current(prob, own.current, own.x, 'polished at this speed', own)
-            if s is not None:
-                return s
-        s, x0 = self._between(prob)
         if s is None:
-            s, x0 = self._covering(prob)
-        if s is None:
-            return None
+            s, x0 = self._between(prob)
+            if s is None:
+                s, x0 = self._covering(prob)
+            if s is None:
+                return None
+            s.plan.extra['x'] = x0           # the served shape's parameters (the polish starts there)
         with self._lock:
             if len(self._served) > self.MEMO:
                 self._served.clear()
             self._served[job.key] = s
-        s.plan.extra['x'] = x0               # the served shape's parameters (the polish starts there)
-        self._queue_polish(job, x0)
+        self._queue_polish(job, x0)          # nothing to polish (x0 None) for a polished one
         return s
 
     def neighbours(self, prob: Problem) -> tuple[Entry | None, Entry | None]:

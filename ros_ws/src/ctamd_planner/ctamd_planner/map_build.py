@@ -74,7 +74,8 @@ def chain_service(spec: ChainSpec) -> PlannerService:
                         time_margin=spec.time_margin,
                         min_speed_rpm=min(1.0, min(spec.speeds)), max_speed_rpm=max(1e5, max(spec.speeds)),
                         fallback_to_reference=False, reference_time_limit=spec.reference_time_limit,
-                        solve_time_limit=spec.solve_time_limit)
+                        solve_time_limit=spec.solve_time_limit,
+                        yardstick=False)        # the chain asks for spec.yardstick itself, when wanted
     return PlannerService(suite, None, cfg)
 
 
@@ -108,7 +109,7 @@ def _solve(svc: PlannerService, req: PlanRequest):
     job = None
     try:
         job = svc.resolve(req)
-        return job, svc.lookup(job) or svc.solve(job), None
+        return job, svc.solve(job), None      # solve answers from the cache when it can
     except PlannerError as err:
         return job, None, err
 

@@ -38,6 +38,7 @@ resolved by a fixed-point iteration on t(θ) (it contracts by ~0.3 per pass).
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -227,8 +228,7 @@ class PhaseGrid:
         # current may flow everywhere but at the contact the valve lands on (it lands unpowered)
         self.powered = np.arange(th.size) < th.size - 1
         self.omega_far = prob.hump_velocity / a.r
-        self.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
-        self.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
+        self._set_time_limits(prob)
         self.vlo, self.vhi = prob.voltage_bounds
         self.vbus = prob.suite.drive.bus_voltage
         self.imax = prob.suite.drive.current_limit
@@ -245,6 +245,20 @@ class PhaseGrid:
         # The rise beyond that is limited by the voltage check like everywhere else.
         self.start_current_max = self.breakaway + prob.suite.drive.bus_voltage * prob.precharge_time / a.L
         self.G = self.pack()
+
+    def _set_time_limits(self, prob: Problem):
+        """The only fields that depend on the engine speed (with the problem itself)."""
+        self.prob = prob
+        self.t595_lim = prob.t_5_95_limit * (1.0 - prob.time_margin)
+        self.total_lim = prob.total_time_limit * (1.0 - prob.time_margin)
+
+    def at_speed(self, prob: Problem) -> 'PhaseGrid':
+        """This grid for ``prob``, the same problem at another engine speed, without building it again
+        (the angles, torque maps and bounds do not depend on the speed)."""
+        g = copy.copy(self)
+        g._set_time_limits(prob)
+        g.G = g.pack()
+        return g
 
     def pack(self) -> np.ndarray:
         """The float pack ctamd_model.phase reads (indices and limits of this grid)."""
@@ -283,20 +297,12 @@ class PhaseGrid:
         with np.errstate(divide='ignore'):
             return phase.times(omega, self.dth)
 
-    def required_far_work(self, w_ext_far, omega_far=None):
-        """Electrical work to the far hump that gives ω(θ_far) = omega_far (default: the minimum)."""
-        om = self.omega_far if omega_far is None else omega_far
-        return 0.5 * self.a.J_eq * om ** 2 + self.U[self.i_far] - self.U[0] - w_ext_far
-
     # -- evaluation --------------------------------------------------------
-    def omega2_of(self, current, w_ext):
-        return phase.omega2(self.U, self.cumwork(self.kf * current), w_ext, self.G)
-
     def motion(self, current, ext):
         """(ω², |ω|, t, dt) along the path for a current and an external torque on the grid."""
-        om2 = self.omega2_of(current, self.cumwork(ext))
-        omega = np.sqrt(np.maximum(om2, 0.0))
-        return (om2, omega, *self.times(omega))
+        with np.errstate(divide='ignore'):
+            return phase.motion(np.asarray(current, dtype=float), np.asarray(ext, dtype=float),
+                                self.kf, self.U, self.dth, self.G)
 
     def evaluate(self, current, didtheta=None, ext=None) -> Profile:
         """Integrate a current on the grid into a Profile.
@@ -342,7 +348,7 @@ class PhaseGrid:
         from scipy.optimize import brentq
         p = self.prob
         n = self.theta.size
-        base = (2.0 / self.a.J_eq) * (self.U[0] - self.U + self.cumwork(self.kf * current))
+        base = phase.omega2(self.U, self.cumwork(self.kf * current), 0.0, self.G)
         c = 1.0 / self.a.J_eq
         ext = np.zeros(n)
         ext[0] = float(self.ext_torque(np.zeros(1))[0]) if n else 0.0
@@ -419,10 +425,6 @@ class PhaseGrid:
             slope = np.diff(current) / self.dth
         return phase.voltages(current, thdot, slope, self.kf, self.G, self.P)
 
-    def stall_margin(self, om2):
-        """Worst normalised ω² deficit after the start (> 0 means the valve stops)."""
-        ref = self.omega_far ** 2
-        return float(np.max((0.05 * ref - om2[1:]) / ref))
 
 
 MIRROR_TOL = 1e-12    # relative: the closing grid is the opening one mirrored to rounding

@@ -63,6 +63,10 @@ class GuardedGrid(PhaseGrid):
         self._check()
         return super().finish(*args, **kw)
 
+    def motion(self, *args, **kw):
+        self._check()
+        return super().motion(*args, **kw)
+
     def times(self, *args, **kw):
         self._check()
         return super().times(*args, **kw)

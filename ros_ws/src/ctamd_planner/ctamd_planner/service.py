@@ -63,15 +63,15 @@ class PlannerService:
         self.cache = cache if cache is not None else PlanCache(None)
         self.cfg = config or ServiceConfig()
         self.log = log if log is not None else (lambda msg: None)
-        self.runs = Runs(self.suite, self.cache, self.cfg, Verifier(self.cache, self.log), self.log)
+        # one yardstick (the collocation optimum of each problem, cached): its per-problem lock keeps a
+        # collocation request and a Nelder–Mead solve's gap from solving the same reference twice
+        self.yardstick = Yardstick(self.cache, self.cfg.reference_time_limit, self.log)
+        self.runs = Runs(self.suite, self.cache, self.cfg, Verifier(self.cache, self.log, self.yardstick), self.log)
         self.solvers = {name: cls(self.runs) for name, cls in SOLVERS.items()}
         self.stats = {'solves': 0, 'cache_hits': 0, 'from_map': 0}
         # The dense plan map of the default method (None: no map, every new speed is solved);
         # the front end connects it to the scheduler (polishes) and the publisher.
         self.map = DenseMap(self, map_config) if map_config is not None else None
-        # The yardstick: the collocation optimum of each problem, cached; the serving path
-        # only reads it (a plan's gap is NaN until its problem's reference is stored).
-        self.yardstick = Yardstick(self.cache, self.cfg.reference_time_limit, self.log)
 
     def resolve(self, req: PlanRequest) -> Job:
         return resolve(req, self.suite, self.cfg, self.cache.key)

@@ -34,9 +34,10 @@ class Verifier:
 
     MEMO = 512
 
-    def __init__(self, cache: PlanCache, log):
+    def __init__(self, cache: PlanCache, log, yardstick: Yardstick | None = None):
         self.cache = cache
         self.log = log
+        self.yardstick = yardstick or Yardstick(cache)     # the one the service's solves fill
         self._plans: dict[tuple, Plan] = {}
         self._lock = threading.Lock()
 
@@ -59,7 +60,7 @@ class Verifier:
             return None
         plan = plan_from_profile(method, g, prof, evaluations=e.evaluations, wall_time=e.wall_time)
         # the gap to the yardstick (the collocation optimum of this problem), when it is stored
-        plan.reference_gap = 0.0 if method == 'collocation' else Yardstick(self.cache).gap(prob, prof.loss, solve=False)
+        plan.reference_gap = 0.0 if method == 'collocation' else self.yardstick.gap(prob, prof.loss, solve=False)
         with self._lock:
             if len(self._plans) > self.MEMO:
                 self._plans.clear()

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 
 from ..errors import SolverFailed
-from ..yardstick import METHOD, Yardstick
+from ..yardstick import METHOD
 from .registry import Solved, register
 from .runs import CachedSolver
 
@@ -27,7 +27,7 @@ class CollocationSolver(CachedSolver):
         limit = r.cfg.reference_time_limit
         if guard.deadline is not None:
             limit = max(0.1, min(limit, guard.deadline - time.monotonic()))
-        e = Yardstick(r.cache, limit, r.log).reference(job.problem)
+        e = r.verifier.yardstick.reference(job.problem, time_limit=limit)
         r.verifier.forget(job.problem, 'nelder_mead')     # its plan now has a reference gap
         guard.check()
         if e.status != 'ok':

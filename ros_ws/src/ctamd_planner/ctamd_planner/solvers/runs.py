@@ -23,7 +23,6 @@ from ..phase_plane import PhaseGrid, Problem, mirror_opening
 from ..reference import reference_optimum
 from ..scheduler import Guard, GuardedGrid
 from ..verify import Verifier, profile_ok
-from ..yardstick import Yardstick
 from .registry import Solved, Solver
 
 
@@ -126,7 +125,7 @@ class Runs:
         if not self.cfg.yardstick or guard.cancelled:
             return
         try:
-            Yardstick(self.cache, self.cfg.reference_time_limit, self.log).reference(prob)
+            self.verifier.yardstick.reference(prob)
             self.verifier.forget(prob, 'nelder_mead')
         except Exception as err:  # noqa: BLE001 - a yardstick failure never fails a plan
             self.log(f'collocation reference @ {prob.rpm:g} rpm failed: {err}')
