@@ -53,8 +53,9 @@ def trajectory_msg(served: Served, stamp) -> ValveTrajectory:
 
 
 def fill_response(resp, answer: Answer):
-    """Code, message and cache flag of an Answer; no trajectory unless it succeeded."""
+    """Code, message, cache and provisional flags of an Answer; no trajectory unless it succeeded."""
     resp.code, resp.message, resp.from_cache = int(answer.code), answer.message, answer.from_cache
+    resp.provisional = answer.served is not None and answer.served.provisional
     if answer.served is None:
         resp.from_cache = False
         resp.trajectory = ValveTrajectory()

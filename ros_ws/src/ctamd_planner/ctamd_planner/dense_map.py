@@ -14,15 +14,21 @@ Between nodes (``DenseMap.serve``)
 ----------------------------------
 1. the shape parameters x of the two neighbouring solved speeds (nodes, and
    speeds polished before), interpolated in 1/rpm, evaluated at the REQUESTED
-   speed (that evaluation is the re-verification: every limit at that speed),
-   leaning towards the faster one where a time limit binds;
+   speed and passed through verify.final_check at the request's sample rate
+   (that is the re-verification: every limit at that speed, on the samples the
+   response carries, the same check as every served plan's), leaning towards
+   the faster one where a time limit binds;
 2. if that fails a limit: the nearer node's x, evaluated at the requested speed;
 3. if that fails too, or a neighbour is missing (map not built yet): the
    covering rule, the plan of the slowest solved speed >= the request (its
    timing limits are tighter, so it is valid below), re-verified here.
 Then a *polish* is queued: a short Nelder–Mead at the exact speed, warm-started
-from the served x, whose result becomes the cache entry of that speed (served
-from then on) and is handed to ``on_polished`` (the node publishes it).
+from the served x, whose result (once it passes the final check) becomes the
+cache entry of that speed (served from then on) and is handed to
+``on_polished`` (the node publishes it).  Until then the served plan is
+*provisional* (``plan.extra['provisional']``, the response's ``provisional``):
+the client should ask again.  A plan at the speed itself that fails the final
+check (a cached or new solve) is replaced the same way (``fallback``).
 
 Every served plan carries ``reference_gap`` when a reference loss is known
 (``PlannerService.reference_gap``: a reference entry at that speed, else the
@@ -46,7 +52,7 @@ from .phase_plane import PhaseGrid, Problem
 from .plan import plan_from_profile
 from .scheduler import Guard, GuardedGrid
 from .solvers import Solved
-from .verify import profile_ok
+from .verify import final_check, profile_ok
 
 METHOD = 'nelder_mead'       # the method the map holds (the node's default)
 
@@ -159,11 +165,12 @@ class DenseMap:
         self.cancel = cancel
         self.nodes = np.array(config.nodes())
         self.shapes = Shapes()
-        self._served: dict[str, Solved] = {}     # job key → in-between plan served (until polished)
+        self._served: dict[tuple, Solved] = {}   # (job key, rate) → in-between plan served (until polished)
         self._lock = threading.Lock()
         self._polishing: set[str] = set()         # job keys whose polish is queued or running
+        self._final: set[str] = set()             # job keys whose polish failed: their served plan is final
         self.stats = {'interpolated': 0, 'nearest': 0, 'covering': 0, 'polished': 0, 'polish_failed': 0,
-                      'polish_skipped': 0}
+                      'polish_skipped': 0, 'final_check_failed': 0, 'fallback': 0}
 
     # -- nodes ------------------------------------------------------------------------
     def bracket(self, rpm: float) -> tuple[float, float]:
@@ -193,29 +200,64 @@ class DenseMap:
         """An in-between plan for ``job`` at once (and a polish queued), or None (solve it)."""
         if not self.handles(job):
             return None
-        with self._lock:
-            s = self._served.get(job.key)
+        s = self._memo(job)
         if s is not None:
             return s
-        prob = job.problem
+        prob, rate = job.problem, job.rate
         own = self.svc.cache.get(prob, METHOD)
         s = x0 = None
         if own is not None and own.status == 'ok' and own.current is not None:
             # a polish that stopped on its budget: not final for a full solve, but the best at this speed
-            s = self._from_current(prob, own.current, own.x, 'polished at this speed', own)
+            s = self._from_current(prob, rate, own.current, own.x, 'polished at this speed', own)
         if s is None:
-            s, x0 = self._between(prob)
-            if s is None:
-                s, x0 = self._covering(prob)
+            s, x0 = self._in_between(job)
             if s is None:
                 return None
+        return self._keep(job, s, x0)
+
+    def fallback(self, job, why: str) -> Solved | None:
+        """The answer when the plan at job's own speed (cached or just solved) fails the final check:
+        an in-between or covering plan, provisional, with a polish queued; None if there is none."""
+        if not self.handles(job):
+            return None
+        s = self._memo(job)
+        if s is not None:
+            return s
+        s, x0 = self._in_between(job)
+        if s is None:
+            return None
+        self.stats['fallback'] += 1
+        self.svc.log(f'{job.describe()}: the plan at this speed fails the final check ({why}): serving '
+                     f'{s.note}')
+        s = Solved(s.plan, s.method, s.from_cache, f'{s.note}; the plan at this speed fails the final check ({why})')
+        return self._keep(job, s, x0)
+
+    def _in_between(self, job):
+        s, x0 = self._between(job.problem, job.rate)
+        if s is None:
+            s, x0 = self._covering(job.problem, job.rate)
+        if s is not None:
             s.plan.extra['x'] = x0           # the served shape's parameters (the polish starts there)
+        return s, x0
+
+    def _memo(self, job) -> Solved | None:
+        with self._lock:
+            return self._served.get((job.key, float(job.rate)))
+
+    def _keep(self, job, s: Solved, x0) -> Solved:
+        """Remember the served plan, mark it provisional while a better one is coming, queue its polish."""
+        s.plan.extra['provisional'] = x0 is not None and self.polish_coming(job)
         with self._lock:
             if len(self._served) > self.MEMO:
                 self._served.clear()
-            self._served[job.key] = s
+            self._served[(job.key, float(job.rate))] = s
         self._queue_polish(job, x0)          # nothing to polish (x0 None) for a polished one
         return s
+
+    def polish_coming(self, job) -> bool:
+        """Asked again, ``job`` will get a polished plan (polishes on, and this one has not failed)."""
+        with self._lock:
+            return bool(self.cfg.polish) and self.submit is not None and job.key not in self._final
 
     def neighbours(self, prob: Problem) -> tuple[Entry | None, Entry | None]:
         """The nearest solved speeds below and above prob.rpm: the map's nodes, and every other ok
@@ -231,7 +273,7 @@ class DenseMap:
                 hi = e
         return lo, hi
 
-    def _between(self, prob: Problem):
+    def _between(self, prob: Problem, rate: float):
         e_lo, e_hi = self.neighbours(prob)
         if e_lo is None or e_hi is None or e_lo.x.shape != e_hi.x.shape:
             return None, None
@@ -244,48 +286,53 @@ class DenseMap:
         for f in self.LEAN:
             wk = w + (1.0 - w) * f
             x = (1.0 - wk) * e_lo.x + wk * e_hi.x
-            s = self._from_x(prob, x, what if f == 0 else f'{what}, leaning {100 * f:.3g} % to {hi:g}')
+            s = self._from_x(prob, rate, x, what if f == 0 else f'{what}, leaning {100 * f:.3g} % to {hi:g}')
             if s is not None:
                 self.stats['interpolated'] += 1
                 return s, x
         near = e_lo if prob.rpm - lo < hi - prob.rpm else e_hi
-        s = self._from_x(prob, near.x, f'the nearer map node {near.rpm:g} rpm ({what} fails a limit)')
+        s = self._from_x(prob, rate, near.x, f'the nearer map node {near.rpm:g} rpm ({what} fails a limit)')
         if s is not None:
             self.stats['nearest'] += 1
             return s, near.x
         return None, None
 
-    def _covering(self, prob: Problem):
+    def _covering(self, prob: Problem, rate: float):
         """The slowest ok plan made for a speed >= the request, re-verified at the request."""
         above = [e for e in self.svc.cache.entries(prob, METHOD)
                  if e.status == 'ok' and e.current is not None and e.rpm >= prob.rpm
                  and rpm_tag(e.rpm) != rpm_tag(prob.rpm)]
         for e in above:
-            s = self._from_current(prob, e.current, e.x, f'covering plan of {e.rpm:g} rpm (no map node here yet)',
-                                   e)
+            s = self._from_current(prob, rate, e.current, e.x, f'covering plan of {e.rpm:g} rpm', e)
             if s is not None:
                 self.stats['covering'] += 1
                 return s, e.x
         return None, None
 
-    def _from_x(self, prob: Problem, x, what: str) -> Solved | None:
+    def _from_x(self, prob: Problem, rate: float, x, what: str) -> Solved | None:
         shape = self.shapes.at(prob, degree_of(x))
         prof = evaluate_x(shape, x)
         if not profile_ok(prob, prof):
             return None
-        return self._solved(prob, shape.g, prof, what, 0, 0.0)
+        return self._solved(prob, rate, shape.g, prof, what, 0, 0.0)
 
-    def _from_current(self, prob, current, x, what, e: Entry) -> Solved | None:
+    def _from_current(self, prob, rate, current, x, what, e: Entry) -> Solved | None:
         g = self.shapes.at(prob, degree_of(x) if x is not None else 6).g
         if current.shape != g.theta.shape:
             return None
         prof = g.evaluate(current)
         if not profile_ok(prob, prof):
             return None
-        return self._solved(prob, g, prof, what, e.evaluations, e.wall_time)
+        return self._solved(prob, rate, g, prof, what, e.evaluations, e.wall_time)
 
-    def _solved(self, prob, g, prof, what, evaluations, wall_time) -> Solved:
+    def _solved(self, prob, rate, g, prof, what, evaluations, wall_time) -> Solved | None:
+        """The served plan of a candidate profile, if it passes the final check (else None: the next)."""
         plan = plan_from_profile(METHOD, g, prof, evaluations=evaluations, wall_time=wall_time)
+        try:
+            final_check(prob, plan, rate)
+        except SolverFailed:
+            self.stats['final_check_failed'] += 1
+            return None
         plan.reference_gap = self.svc.reference_gap(prob, prof.loss)
         plan.extra['map'] = what
         return Solved(plan, METHOD, True, what)
@@ -301,7 +348,7 @@ class DenseMap:
                 # the engine moved on (a ramp): this speed keeps its served plan; asked again, it is
                 # polished then (it is dropped from the served memo so that re-queues the polish)
                 self.stats['polish_skipped'] += 1
-                self._served.pop(job.key, None)
+                self._served.pop((job.key, float(job.rate)), None)
                 return
             self._polishing.add(job.key)
         try:
@@ -326,41 +373,70 @@ class DenseMap:
     def refine(self, job) -> Solved:
         """The map's second pass: the speed of ``job`` (between two nodes) polished into a node of its
         own, from its in-between plan; not published.  SolverFailed if no feasible plan results."""
-        s, x0 = self._between(job.problem)
-        if s is None:
-            s, x0 = self._covering(job.problem)
+        s, x0 = self._in_between(job)
         out = self.polish(job, x0, publish=False) if s is not None else None
         if out is None:
             raise SolverFailed(f'no map node around {job.rpm:g} rpm gave a feasible polish')
         return out
 
+    # a polish whose plan fails the final check (the served plan, 16x finer, runs up to ~0.8 % longer
+    # than the grid it was optimised on) is polished again this much further inside the time limits
+    FINAL_MARGINS = (0.0, 0.005, 0.01)
+
+    def _final_ok(self, job) -> Solved | None:
+        """The cached answer at job's speed if it passes the final check, else None."""
+        s = self.svc.lookup(job)
+        if s is None:
+            return None
+        try:
+            final_check(job.problem, s.plan, job.rate)
+        except SolverFailed:
+            return None
+        return s
+
     def polish(self, job, x0, publish: bool = True) -> Solved | None:
         """A short warm-started Nelder–Mead at the exact speed; its entry replaces the served plan
-        (and goes to ``on_polished``).  None if it found no feasible plan (the served one stays)."""
+        (and goes to ``on_polished``).  None if it found no plan passing the final check (the served
+        one stays, and is then final)."""
         prob = job.problem
         t0 = time.monotonic()
         guard = Guard(self.cancel, self.svc.cfg.solve_time_limit, f'polish of {job.describe()}')
         with self.svc.runs.lock(job.key):
             done = self.svc.runs.final(self.svc.cache.get(prob, METHOD))
             if done is not None and done.status == 'ok':
-                self._forget(job)          # solved meanwhile (a full solve or a map node)
-                return self.svc.lookup(job)
+                ok = self._final_ok(job)
+                if ok is not None:
+                    self._forget(job)          # solved meanwhile (a full solve or a map node)
+                    return ok
             budget = int(self.cfg.polish_evaluations)
-            r = nelder_mead(GuardedGrid(prob, guard), x0=x0, max_evaluations=budget)
-            if not profile_ok(prob, r.profile):
+            s = e = None
+            evaluations = 0
+            for extra in self.FINAL_MARGINS:       # each from the served x0 (it passes the final check)
+                tighter = prob.replace(time_margin=prob.time_margin + extra) if extra else prob
+                r = nelder_mead(GuardedGrid(tighter, guard), x0=x0, max_evaluations=budget)
+                evaluations += int(r.evaluations)
+                if not profile_ok(tighter, r.profile):
+                    continue
+                # the loss of a current does not depend on the limits: r's is its loss at prob too
+                e = Entry(prob.rpm, METHOD, 'ok', r.current, np.asarray(r.x, float), float(r.profile.loss),
+                          evaluations, float(time.monotonic() - t0), budget)
+                s = self._from_current(prob, job.rate, e.current, e.x, 'polished at this speed', e)
+                if s is not None:
+                    break
+            if s is None:
                 self.stats['polish_failed'] += 1
-                self.svc.log(f'polish @ {prob.rpm:g} rpm found no feasible plan: keeping the served one')
+                self.svc.log(f'polish @ {prob.rpm:g} rpm found no plan passing the final check: keeping the '
+                             'served one')
+                with self._lock:
+                    if len(self._final) > self.MEMO:
+                        self._final.clear()
+                    self._final.add(job.key)
                 self._forget(job)
                 return None
-            e = Entry(prob.rpm, METHOD, 'ok', r.current, np.asarray(r.x, float), float(r.profile.loss),
-                      int(r.evaluations), float(r.wall_time), budget)
             self.svc.cache.put(prob, METHOD, e)
             self.svc.runs.verifier.forget(prob, METHOD)
         self._forget(job)
         self.stats['polished'] += 1
-        s = self._from_current(prob, e.current, e.x, 'polished at this speed', e)
-        if s is None:
-            return None
         s = Solved(s.plan, METHOD, False, f'polished at this speed ({e.evaluations} evaluations, '
                                            f'{time.monotonic() - t0:.1f} s)')
         self.svc.log(f'polish {job.describe()}: {e.loss:.4g} J, {e.evaluations} evaluations, '
@@ -370,8 +446,10 @@ class DenseMap:
         return s
 
     def _forget(self, job):
+        """Drop the served plans of job's key (every rate): the next request is answered afresh."""
         with self._lock:
-            self._served.pop(job.key, None)
+            for k in [k for k in self._served if k[0] == job.key]:
+                del self._served[k]
 
     # -- building ---------------------------------------------------------------------
     def node_chains(self) -> list[list[float]]:

@@ -8,6 +8,11 @@
     solved = svc.solve(job)              # the full solve (blocking: run it in a worker thread)
     served = svc.serve(job, solved)      # sample at the request's rate, final check, metrics, message
 
+The final check (verify.final_check) is one check, here and in the dense map:
+a plan failing it at its own speed is not an error while the map has a plan
+that passes (``DenseMap.fallback``: an in-between or covering plan, served as
+*provisional* while a polish at this speed is made).
+
 The parts: request.py (fields, validation, the Job), solvers/ (one per method,
 by name), verify.py (re-verification, the sampled check), diagnosis.py (the
 binding limit of an infeasible problem), scheduler.py (threads, cancellation,
@@ -19,7 +24,8 @@ deadlines, one solve per problem).  Outcomes are the typed errors of errors.py:
 * **INFEASIBLE**, the message naming the binding limit (diagnosis.py).
 * **SOLVER_FAILED**: Nelder–Mead found no feasible plan but the reference did
   (served instead with method "reference" when ``fallback_to_reference``), a
-  solve exceeded its time limit, or a plan failed the final sampled check.
+  solve exceeded its time limit, or a plan failed the final sampled check and the
+  map had nothing passing it to serve instead.
 """
 from __future__ import annotations
 
@@ -37,7 +43,8 @@ from .request import Job, PlanRequest, resolve
 from .scheduler import Guard
 from .solvers import SOLVERS, Solved
 from .solvers.runs import Runs
-from .verify import Verifier, check_samples
+from .errors import SolverFailed
+from .verify import Verifier, final_check
 from .yardstick import Yardstick
 
 
@@ -52,6 +59,11 @@ class Served:
     @property
     def from_cache(self) -> bool:
         return self.solved.from_cache
+
+    @property
+    def provisional(self) -> bool:
+        """A fallback or in-between plan served while an exact one for this speed is made: ask again."""
+        return bool(self.solved.plan.extra.get('provisional', False))
 
 
 class PlannerService:
@@ -113,10 +125,17 @@ class PlannerService:
             return self.solvers[job.method].solve(job, guard)
 
     def serve(self, job: Job, solved: Solved) -> Served:
-        """Sample at the job's rate, check the samples, build metrics and the message."""
+        """Sample at the job's rate, the final check (a plan failing it: the map's fallback, else
+        SolverFailed), metrics and the message."""
+        try:
+            samples = final_check(job.problem, solved.plan, job.rate)
+        except SolverFailed as e:
+            alt = self.map.fallback(job, str(e)) if self.map is not None else None
+            if alt is None:
+                raise
+            solved = alt
+            samples = final_check(job.problem, solved.plan, job.rate)     # checked by the map: kept samples
         plan = solved.plan
-        samples = plan.sample(job.rate)
-        check_samples(job.problem, samples, solved.method)
         m = plan.metrics()
         if not math.isfinite(m['reference_gap']):
             plan.reference_gap = m['reference_gap'] = self.reference_gap(job.problem, m['ohmic_loss'])
@@ -132,7 +151,10 @@ class PlannerService:
             msg += f', {100 * m["reference_gap"]:.1f} % above the reference'
         if solved.note:
             msg += f'; {solved.note}'
-        return Served(job, solved, samples, m, msg)
+        served = Served(job, solved, samples, m, msg)
+        if served.provisional:
+            served.message += '; provisional: ask again, a plan for this speed is being polished'
+        return served
 
     def plan(self, req: PlanRequest, cancel: threading.Event | None = None) -> Served:
         """Synchronous convenience: resolve, lookup or solve, serve."""

@@ -2,9 +2,13 @@
 
 Every plan (cached or new) is rebuilt from its stored current by evaluating it
 on the *requested* problem's grid and must meet every limit at the requested
-speed; the sampled arrays are checked again (sizes, finite, time strictly
-increasing, current and voltage limits, one sign, 5–95 % time, landing
-velocity) before a response is built.
+speed; then ``final_check``, the one check of what is served: the plan's
+samples at the request's rate (sizes, finite, time strictly increasing, current
+and voltage limits, one sign, 5–95 % time, duration, landing velocity).  The
+dense map's in-between candidates and polishes pass that same check before
+they are kept, so a plan the map picks is a plan the response can carry (the
+served plan is evaluated 16x finer than the optimiser's grid: at low speeds its
+duration is up to ~0.8 % longer, more than the time margin).
 """
 from __future__ import annotations
 
@@ -104,3 +108,17 @@ def check_samples(prob: Problem, s: dict, method: str) -> None:
     v_land = abs(a.r * s['omega_m'][-1])
     if v_land > lim.landing_velocity_max * (1 + 1e-3):
         raise SolverFailed(f'sampled landing velocity {v_land:.3g} m/s exceeds {lim.landing_velocity_max:g} m/s')
+
+
+def final_check(prob: Problem, plan: Plan, rate: float) -> dict:
+    """The one final check of a served plan: its samples at ``rate`` (Hz), checked by check_samples
+    (SolverFailed names the failed check).  The samples are kept on the plan for that rate, so a plan
+    checked once (a map candidate, a cached plan) is served without sampling it again."""
+    rate = float(rate)
+    memo = plan.extra.get('samples')
+    if memo is not None and memo[0] == rate:
+        return memo[1]
+    s = plan.sample(rate)
+    check_samples(prob, s, plan.method)
+    plan.extra['samples'] = (rate, s)
+    return s
