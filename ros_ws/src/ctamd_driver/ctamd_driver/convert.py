@@ -125,7 +125,8 @@ def plan_answer(resp, r: PlanRequest) -> PlanAnswer:
                 omega_m=tr.omega_m, alpha_m=tr.alpha_m, lift=tr.lift, current=tr.current, voltage=tr.voltage,
                 method=tr.method, topology=tr.topology, params_digest=tr.params_digest,
                 ohmic_loss=float(loss) if math.isfinite(loss) and loss > 0 else float('nan'))
-    return PlanAnswer(True, int(resp.code), resp.message, bool(resp.from_cache), plan)
+    return PlanAnswer(True, int(resp.code), resp.message, bool(resp.from_cache), plan,
+                      bool(getattr(resp, 'provisional', False)))
 
 
 def diagnostics(now_stamp, name: str, core, loop: dict, planner_available: bool, stats: dict) -> DiagnosticArray:

@@ -87,15 +87,18 @@ SCHEMA = Schema('driver', (
     Param('landing_allowance_s', 1.0e-3, "time budgeted for bounce and latch after a plan's end (dwell check)",
           unit='s', lo=0.0, hi=0.1),
     Param('start_enabled', True, 'run valve events from the start'),
-    Param('plans.deadband_rpm', 2.0, 're-plan unless a plan made for [speed, speed + deadband] is kept; the '
-          'deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2)',
+    Param('plans.deadband_rpm', 2.0, 're-plan unless the plan used at the speed was made for [speed, speed + '
+          'deadband]; the deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + '
+          'deadband/2); a provisional plan there is asked for again (plans.retry_min .. retry_max back-off) until '
+          'its exact plan replaces it',
           unit='rpm', lo=0.0),
     Param('plans.deadband_frac', 0.0005, '... or this fraction of it (0.05 %: a plan made for a speed that much '
           'above costs < 1 % more ohmic loss than the exact one, docs/nodes.md)', lo=0.0, hi=1.0),
     Param('plans.request_timeout', 60.0, 'a plan request without answer fails after (wall clock)', unit='s',
           lo=1e-3),
-    Param('plans.retry_min', 0.5, 'first retry after a failed request', unit='s', lo=1e-3),
-    Param('plans.retry_max', 8.0, 'longest retry backoff', unit='s', lo=1e-3),
+    Param('plans.retry_min', 0.5, 'first retry after a failed request (or a provisional answer)', unit='s',
+          lo=1e-3),
+    Param('plans.retry_max', 8.0, 'longest retry backoff (doubling from plans.retry_min)', unit='s', lo=1e-3),
     Param('plans.prefetch_rpm', [6000.0], 'speeds to request at start (a covering plan early)', unit='rpm',
           lo=1.0),
     Param('plans.max_samples', 20000, 'a planner answer with more samples per channel is rejected unread '

@@ -18,7 +18,12 @@ prefetch).  This client runs it against a planner that may be away:
   resampling) changes no state, so the node runs it off the control thread;
   ``accept`` (cheap: the store insert) runs on it;
 - when the planner is back, the backed-off and outstanding requests go out
-  again from the next tick (reconnect).
+  again from the next tick (reconnect);
+- a *provisional* answer (the planner's fallback or unpolished in-between
+  plan, valid at its speed) is kept and used at once; the policy asks for its
+  speed again with back-off until the exact plan arrives and replaces it for
+  the next event (stats: ``plans_provisional`` answers, ``provisional_rerequests``,
+  ``provisional_held`` plans kept now).
 
 ``logger`` is anything with info/warning/error(text, **kw) (an rclpy logger;
 kw = throttle_duration_sec).
@@ -50,6 +55,7 @@ class PlanAnswer:
     message: str = ''
     from_cache: bool = False
     plan: dict | None = None         # Plan.from_arrays keyword arguments (when ok)
+    provisional: bool = False        # a fallback/unpolished plan: an exact one for this speed is being made
 
 
 @dataclass(frozen=True)
@@ -69,7 +75,8 @@ class PlanClient:
         self.gas_force_peak, self.gas_force_decay = float(gas_force_peak), float(gas_force_decay)
         self.core = None
         self.planner_available: bool | None = None
-        self.stats = dict(plan_requests=0, plans_accepted=0, plan_errors=0)
+        self.stats = dict(plan_requests=0, plans_accepted=0, plan_errors=0, plans_provisional=0,
+                          provisional_rerequests=0, provisional_held=0)
         self._pending_speed = None
 
     def attach(self, core):
@@ -99,6 +106,7 @@ class PlanClient:
             out.append(PlanRequest(kind, direction, float(rpm), self.method, self.sample_rate_hz,
                                    self.gas_force_peak if gas else 0.0, self.gas_force_decay if gas else 0.0))
             self.stats['plan_requests'] += 1
+        self.stats['provisional_rerequests'] = core.policy.provisional_rerequests
         return out
 
     def failed(self, req: PlanRequest, error: BaseException, now: float):
@@ -118,7 +126,7 @@ class PlanClient:
             n = max(len(answer.plan[c]) for c in ('time',) + CHANNELS)
             if n > self.max_samples:
                 raise PlanError(f'{n} samples exceed plans.max_samples = {self.max_samples}')
-            plan = Plan.from_arrays(**answer.plan)
+            plan = Plan.from_arrays(**answer.plan, provisional=bool(answer.provisional))
             if plan.key != (req.valve_kind, req.direction):
                 raise PlanError(f'asked for {req.valve_kind}/{req.direction}, got {plan.valve_kind}/{plan.direction}')
             return CheckedAnswer(answer, self.core.store.prepare(plan))
@@ -141,11 +149,16 @@ class PlanClient:
             self.log.error(f'plan {what} rejected: {checked.error}')
             return None
         plan = self.core.add_plan(checked.plan, prepared=True)
-        self.core.policy.answered(req.valve_kind, req.direction, req.engine_speed_rpm, True, now)
+        self.core.policy.answered(req.valve_kind, req.direction, req.engine_speed_rpm, True, now, plan.provisional)
         self.stats['plans_accepted'] += 1
-        self.log.info(f'plan {req.valve_kind}/{req.direction} @ {plan.engine_speed_rpm:g} rpm accepted: 5-95 '
-                      f'{plan.t_5_95 * 1e3:.3f} ms, loss {plan.ohmic_loss:.3f} J'
-                      f'{" (cached)" if answer.from_cache else ""}')
+        self.stats['plans_provisional'] += int(plan.provisional)
+        self.stats['provisional_held'] = self.core.store.provisional_count()
+        line = (f'plan {req.valve_kind}/{req.direction} @ {plan.engine_speed_rpm:g} rpm accepted: 5-95 '
+                f'{plan.t_5_95 * 1e3:.3f} ms, loss {plan.ohmic_loss:.3f} J{" (cached)" if answer.from_cache else ""}')
+        if plan.provisional:        # asked again with back-off until the exact one comes: one line per 5 s
+            self.log.info(f'{line}, provisional (asking again for the exact plan)', throttle_duration_sec=5.0)
+        else:
+            self.log.info(line)
         return plan
 
     def _error(self, req: PlanRequest, now: float):

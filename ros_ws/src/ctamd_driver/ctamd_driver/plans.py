@@ -16,6 +16,10 @@ Safe behaviour when the planner is down or errs (documented contract)
 - A **closing** always takes the best close plan available (covering if there
   is one, otherwise the fastest one kept), because closing is the way to the
   safe state.  The fastest plan is never evicted.
+- A *provisional* plan (the planner's fallback or unpolished in-between plan
+  for a speed, valid there) is used like any other until the exact plan of
+  that speed arrives and replaces it (same speed); the re-plan policy asks for
+  it again, with back-off, while the plan it would use is provisional.
 - A plan that fails validation is rejected with a reason and counted; the
   store keeps its previous plans.  Plans made with another model (a params
   digest other than the driver's, or none) are rejected unless the digest
@@ -75,6 +79,7 @@ class Plan:
     ohmic_loss: float = float('nan')        # J, plan metric (recomputed if NaN)
     t_5_95: float = float('nan')            # s
     landing_velocity: float = float('nan')  # m/s
+    provisional: bool = False               # the planner's fallback/unpolished plan: an exact one is coming
     # filled by resample(): rows at the control step, columns = CHANNELS, and the same rows as PlanSamples
     table: np.ndarray | None = field(default=None, repr=False)
     samples: tuple = field(default=(), repr=False)
@@ -295,6 +300,10 @@ class PlanStore:
     def plans(self, kind, direction) -> list[Plan]:
         return list(self._plans[(kind, direction)])
 
+    def provisional_count(self) -> int:
+        """Provisional plans kept (each replaced by its speed's exact plan once that arrives)."""
+        return sum(p.provisional for lst in self._plans.values() for p in lst)
+
     def covering(self, kind, direction, rpm) -> Plan | None:
         """The lowest-speed plan made for a speed >= rpm, or None."""
         for p in self._plans[(kind, direction)]:
@@ -330,11 +339,15 @@ class ReplanPolicy:
     - target speed: the latest valid engine-speed command (or the measured
       speed if higher).  The plan used at a speed is the covering one (the
       slowest made for a speed >= it), so a plan is wanted for the target
-      unless the store has one made for a speed in [target, target + deadband]
+      unless that plan was made for a speed in [target, target + deadband]
       (deadband = max(deadband_rpm, deadband_frac·rpm), sized so such a plan
       costs < 1 % above the exact one: docs/nodes.md).  It is asked for at
       target + deadband/2, so it serves every speed within ±deadband/2 of the
       target (speed noise does not re-plan at every step);
+    - if the plan used at the target is *provisional* (the planner's fallback
+      while it polishes that speed), its speed is asked for again after a
+      back-off (retry_min doubling to retry_max; ``provisional_rerequests``
+      counts them) until the exact plan replaces it;
     - one request in flight per (kind, direction); a request without an answer
       within ``request_timeout`` (s) counts as failed;
     - after a failure, retry with exponential backoff (retry_min .. retry_max s);
@@ -355,6 +368,9 @@ class ReplanPolicy:
         self.backoff = {k: 0.0 for k in self.keys}
         self.retry_at = {k: -math.inf for k in self.keys}
         self.failures = 0
+        self.provisional_backoff = {k: 0.0 for k in self.keys}
+        self.provisional_retry_at = {k: -math.inf for k in self.keys}
+        self.provisional_rerequests = 0
         self.prefetch = [float(r) for r in prefetch_rpm]
         self._prefetched: set = set()
         self.target_rpm = None
@@ -365,9 +381,13 @@ class ReplanPolicy:
     def set_target(self, rpm):
         self.target_rpm = float(rpm)
 
+    def _used(self, key, rpm):
+        """The plan the store would use at rpm if it is close enough (made for [rpm, rpm + deadband])."""
+        p = self.store.covering(*key, rpm)
+        return p if p is not None and p.engine_speed_rpm <= rpm + self.deadband(rpm) else None
+
     def _have(self, key, rpm):
-        """A plan the store would use at rpm that is close enough: made for [rpm, rpm + deadband]."""
-        return any(rpm <= p.engine_speed_rpm <= rpm + self.deadband(rpm) for p in self.store.plans(*key))
+        return self._used(key, rpm) is not None
 
     def request_speed(self, rpm):
         """The speed to plan for when the target is rpm: covers it, with half the deadband to spare."""
@@ -385,8 +405,13 @@ class ReplanPolicy:
             if key in self.inflight or now < self.retry_at[key]:
                 continue
             want = None
-            if self.target_rpm is not None and not self._have(key, self.target_rpm):
+            used = self._used(key, self.target_rpm) if self.target_rpm is not None else None
+            if self.target_rpm is not None and used is None:
                 want = self.request_speed(self.target_rpm)      # the commanded speed first
+            elif used is not None and used.provisional:
+                if now >= self.provisional_retry_at[key]:      # its exact plan, once polished
+                    want = used.engine_speed_rpm
+                    self.provisional_rerequests += 1
             else:
                 for r in self.prefetch:
                     if (key, r) not in self._prefetched:
@@ -400,7 +425,7 @@ class ReplanPolicy:
                 out.append((key[0], key[1], want))
         return out
 
-    def answered(self, kind, direction, rpm, ok: bool, now):
+    def answered(self, kind, direction, rpm, ok: bool, now, provisional: bool = False):
         key = (kind, direction)
         req = self.inflight.pop(key, None)
         if req is not None and req.rpm in self.prefetch:
@@ -408,6 +433,10 @@ class ReplanPolicy:
         if ok:
             self.backoff[key] = 0.0
             self.retry_at[key] = -math.inf
+            b = self.provisional_backoff[key] if provisional else 0.0
+            b = (self.retry_min if b <= 0 else min(2 * b, self.retry_max)) if provisional else 0.0
+            self.provisional_backoff[key] = b
+            self.provisional_retry_at[key] = now + b if provisional else -math.inf
         else:
             self.failed(key, now, popped=True)
 

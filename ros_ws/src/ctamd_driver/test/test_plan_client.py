@@ -76,7 +76,8 @@ def test_accepted_plans_reach_the_store():
     log.pop()
     for r in reqs:
         assert c.answered(r, _answer(r), 1.0) is not None
-    assert c.stats == dict(plan_requests=4, plans_accepted=4, plan_errors=0)
+    assert c.stats == dict(plan_requests=4, plans_accepted=4, plan_errors=0, plans_provisional=0,
+                           provisional_rerequests=0, provisional_held=0)
     assert all(c.core.store.can_open(k, 6000.0) for k in ('intake', 'exhaust'))
     lines = log.pop()
     assert len(lines) == 4 and all(lv == 'info' and 'accepted: 5-95' in t for lv, t in lines)
@@ -171,3 +172,39 @@ def test_the_size_cap_is_a_driver_parameter():
     from ctamd_driver.parameters import SCHEMA
     assert SCHEMA['plans.max_samples'].default == 20000
     assert PlanClient(Log()).max_samples == 20000
+
+
+def test_a_provisional_plan_is_used_asked_for_again_with_backoff_and_replaced_by_the_exact_one():
+    c, log = _client()
+    c.command_speed(3000.0)
+    reqs = c.tick(0.0, True)
+    for r in reqs:       # the planner's fallback: valid at that speed, an exact one is being polished
+        assert c.answered(r, dataclasses.replace(_answer(r, ohmic_loss=0.4), provisional=True), 0.0).provisional
+    rpm = reqs[0].engine_speed_rpm
+    core = c.core
+    assert core.store.can_open('intake', 3000.0)           # used at once
+    assert core.store.covering('intake', 'open', 3000.0).provisional
+    assert c.stats['plans_provisional'] == 4 and c.stats['provisional_held'] == 4
+    # no request before the back-off (retry_min = 1 s), then the same speed again
+    assert c.tick(0.5, True) == []
+    again = c.tick(1.0, True)
+    assert {(r.valve_kind, r.direction) for r in again} == KEYS and {r.engine_speed_rpm for r in again} == {rpm}
+    assert c.stats['provisional_rerequests'] == 4
+    # still provisional: the back-off doubles (2 s), no request flood in between
+    for r in again:
+        c.answered(r, dataclasses.replace(_answer(r, ohmic_loss=0.4), provisional=True), 1.0)
+    assert all(c.tick(t, True) == [] for t in (1.5, 2.0, 2.9))
+    again = c.tick(3.0, True)
+    assert len(again) == 4 and c.stats['provisional_rerequests'] == 8
+    lines = [t for lvl, t in log.pop() if 'provisional' in t]
+    assert lines, 'provisional plans are logged'
+    # the exact plan arrives: it replaces the provisional one of that speed, no more re-requests
+    for r in again:
+        p = c.answered(r, _answer(r, ohmic_loss=0.3), 3.0)
+        assert not p.provisional
+    used = core.store.covering('intake', 'open', 3000.0)
+    assert not used.provisional and used.ohmic_loss == pytest.approx(0.3)
+    assert [p.engine_speed_rpm for p in core.store.plans('intake', 'open')] == [rpm]
+    assert c.stats['provisional_held'] == 0
+    assert all(r.engine_speed_rpm == 6000.0 for t in (4.0, 10.0, 100.0) for r in c.tick(t, True))   # prefetch only
+    assert c.stats['provisional_rerequests'] == 8
