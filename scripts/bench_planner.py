@@ -7,11 +7,18 @@
     python scripts/bench_planner.py --max-evaluations 3000 --skip-latency --json out.json
     python scripts/bench_planner.py map                      # the dense map: build, interpolation, deadband
     python scripts/bench_planner.py latency --cache-dir D    # served latency of 1000 random speeds (map in D)
+    python scripts/bench_planner.py node-latency --quiet     # the same through a real planner node process
+    python scripts/bench_planner.py table --refine --quiet   # the served plans at 27 speeds and off the nodes
     python scripts/bench_planner.py --solves --grid 500 1500 3000 4500 6000 7000   # solver timing only
 
 Mode ``map`` (see main_map) builds the dense plan map cold as the node does and
 measures it; mode ``latency`` times the in-process serving of random speeds
-from a built map.
+from a built map; mode ``node-latency`` starts the installed planner node on
+the built map (its presolve finds every node cached) and times plan_trajectory
+round trips from a client process at random speeds (median, p95, p99, max);
+mode ``table`` prints the served plan's loss against the reference (the
+collocation optimum) and Nelder–Mead at that exact speed, at the 27 speeds
+500..7000 every 250 rpm and at the same speeds + 62.5 rpm (off the map nodes).
 
 --solves: per speed, one Nelder–Mead solve straight on the phase plane (no service,
 no cache), cold (generic start; median wall and CPU time of 3) and warm-started
@@ -310,13 +317,145 @@ def serve_latency(svc, n, lo, hi, seed=1):
     return times, kinds
 
 
+def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
+    """plan_trajectory round trips to a real planner node serving the map built in ``cache_dir``: n
+    random speeds in the map's range (both directions, intake), after the node's presolve found
+    every node cached.  Returns the times (s) and how each answer was served."""
+    import random
+    import re
+
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ctamd_interfaces.srv import PlanTrajectory
+    from ctamd_testing.domain import free_domain
+    from ctamd_testing.process import NodeProcess, executable_path, ros_env
+    from ctamd_testing.ros import RosHarness
+    try:
+        exe = executable_path('ctamd_planner', 'planner')
+    except FileNotFoundError as e:
+        raise SystemExit(f'{e}: bash scripts/setup.sh')
+    domain = free_domain()
+    args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=true', '-p', f'max_evaluations:={budget}',
+            '-p', f'map.min_rpm:={mc.min_rpm:.1f}', '-p', f'map.max_rpm:={mc.max_rpm:.1f}',
+            '-p', f'map.step_rpm:={mc.step_rpm:.1f}', '-p', f'map.refine:={str(mc.refine).lower()}']
+    logf = Path(cache_dir) / 'planner_node.log'
+    proc = NodeProcess([str(exe)], ros_env(domain), logf, ros_args=args)
+    proc.start()
+    ros = RosHarness('bench_planner_latency', domain)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
+    cli = ros.client(PlanTrajectory, '/planner/plan_trajectory', qos)
+    out = {'times': [], 'kinds': {}, 'errors': [], 'provisional': 0}
+    rng = random.Random(seed)
+    try:
+        if not ros.wait_for_service(cli, 60.0):
+            raise SystemExit(f'planner did not come up; log {logf}')
+        proc.wait_for_log(r'presolve done', 600.0)       # every node found in the cache: the map is built
+
+        def call(rpm, d):
+            r = PlanTrajectory.Request()
+            r.engine_speed_rpm, r.valve_kind, r.direction = float(rpm), 'intake', d
+            t0 = time.perf_counter()
+            f = ros.send(cli, r)
+            ros.spin_until(f.done, 60.0, 0.01)
+            return time.perf_counter() - t0, (f.result() if f.done() else None)
+
+        for i in range(5):          # warm-up (connections, first allocations)
+            call(mc.min_rpm + 100.0 * i, 'open')
+        for i in range(n):
+            rpm, d = round(rng.uniform(mc.min_rpm, mc.max_rpm), 2), rng.choice(('open', 'close'))
+            dt, res = call(rpm, d)
+            if res is None or res.code != 0:
+                out['errors'].append(f'{rpm:g} {d}: {None if res is None else (res.code, res.message)}')
+                continue
+            out['times'].append(dt)
+            out['provisional'] += int(res.provisional)
+            m = re.search(r'; (interpolated|the nearer map node|covering plan|polished)', res.message)
+            k = m.group(1) if m else 'node (cached)'
+            out['kinds'][k] = out['kinds'].get(k, 0) + 1
+            if log and i % 100 == 0:
+                log(f'[bench] {i}/{n}: {rpm:g} rpm {d}: {1e3 * dt:.2f} ms')
+    finally:
+        ros.close()
+        out['node_exit'] = proc.stop()
+    return out
+
+
+def print_node_latency(lat, lo, hi):
+    t = lat['times']
+    print(f'\nserved latency through the planner node ({len(t)} random speeds in [{lo:g}, {hi:g}] rpm, client '
+          'round trip in another process, wall clock):')
+    if t:
+        print(f'  median {1e3 * statistics.median(t):.2f} ms   p95 {1e3 * pct(t, 95):.2f} ms   '
+              f'p99 {1e3 * pct(t, 99):.2f} ms   max {1e3 * max(t):.2f} ms')
+    print('  served as: ' + ', '.join(f'{k} {v}' for k, v in sorted(lat['kinds'].items()))
+          + f'; provisional {lat["provisional"]}')
+    for e in lat['errors'][:20]:
+        print(f'  error: {e}')
+    print(f'  node exit code after SIGINT: {lat.get("node_exit")}')
+
+
+def served_table(svc, lo, hi, budget, step=250.0, offset=62.5, direction='open'):
+    """Per speed (lo..hi every ``step``, and the same + ``offset``: off the map nodes): the served plan's
+    loss (what the node answers at once: a node, or the in-between plan before its polish), the
+    reference's (the collocation optimum of that exact problem, solved here if not cached), the loss
+    of Nelder–Mead at that exact speed (a map node's own entry; off the nodes a Nelder–Mead of
+    ``budget`` warm-started from the served shape) and the gaps to the reference."""
+    n = int(round((hi - lo) / step))
+    speeds = [lo + k * step for k in range(n + 1)] + [lo + k * step + offset for k in range(n)]
+    rows = []
+    for rpm in sorted(speeds):
+        job = svc.resolve(PlanRequest(rpm, 'intake', direction))
+        s = svc.instant(job)
+        row = {'rpm': rpm, 'node': rpm in set(svc.map.nodes.tolist())}
+        if s is None:
+            rows.append({**row, 'served': math.nan, 'note': 'nothing served'})
+            continue
+        try:
+            served = svc.serve(job, s)
+        except PlannerError as e:
+            rows.append({**row, 'served': math.nan, 'note': f'code {e.code}: {e}'})
+            continue
+        loss = served.metrics['ohmic_loss']
+        ref = svc.yardstick.loss(job.problem)
+        note = served.solved.note or ('map node' if s.from_cache else 'solved')
+        if s.from_cache and not served.solved.note:
+            nm = loss                                        # the node's own Nelder–Mead entry
+        else:
+            x0 = served.solved.plan.extra.get('x')
+            if x0 is None:
+                x0 = svc.map.node(job.problem, svc.map.bracket(rpm)[1]).x
+            nm, _ = exact_loss(svc, job, x0, budget)
+        rows.append({**row, 'served': loss, 'reference': ref, 'nelder_mead': nm, 'gap': loss / ref - 1.0,
+                     'nm_gap': nm / ref - 1.0, 'provisional': served.provisional,
+                     'note': note.split(' (')[0].split(';')[0]})
+    return rows
+
+
+def print_served_table(rows):
+    print('\nserved plan vs the reference (collocation optimum) and Nelder–Mead at that exact speed '
+          '(intake opening; * = a map node):')
+    print(f'{"rpm":>8}  {"served mJ":>10} {"ref mJ":>10} {"NM mJ":>10} {"served/ref":>10} {"NM/ref":>8}  served as')
+    for r in rows:
+        print(f'{r["rpm"]:8.1f}{"*" if r["node"] else " "} {1e3 * r["served"]:10.4f} '
+              f'{1e3 * r.get("reference", math.nan):10.4f} {1e3 * r.get("nelder_mead", math.nan):10.4f} '
+              f'{1 + r.get("gap", math.nan):10.4f} {1 + r.get("nm_gap", math.nan):8.4f}  {r["note"]}')
+    for label, sel in (('at the 27 speeds', lambda r: r['rpm'] % 250 == 0), ('off the nodes', lambda r: not r['node'])):
+        g = [r['gap'] for r in rows if sel(r) and math.isfinite(r.get('gap', math.nan))]
+        if g:
+            print(f'{label}: served/ref worst {1 + max(g):.4f}, median {1 + statistics.median(g):.4f}, '
+                  f'{sum(x > 0.01 for x in g)}/{len(g)} above 1.01')
+    g = [r['nm_gap'] for r in rows if r['node'] and math.isfinite(r.get('nm_gap', math.nan))]
+    if g:
+        print(f'NM at the map nodes: NM/ref worst {1 + max(g):.4f}, {sum(x > 0.005 for x in g)}/{len(g)} above 1.005')
+
+
 def main_map(argv):
     """Modes map and latency: build the dense map as the node does (cold in a fresh cache folder, or
     what --cache-dir holds), then (map) the served in-between plans against exact-speed solves and
     the loss of a plan run below its speed (the driver's deadband), or (latency) served latency."""
     from ctamd_planner.dense_map import MapConfig
     ap = argparse.ArgumentParser(prog='bench_planner.py map', description=main_map.__doc__)
-    ap.add_argument('mode', choices=('map', 'latency'))
+    ap.add_argument('mode', choices=('map', 'latency', 'node-latency', 'table'))
     ap.add_argument('--min-rpm', type=float, default=500.0)
     ap.add_argument('--max-rpm', type=float, default=7000.0)
     ap.add_argument('--step-rpm', type=float, default=250.0)
@@ -348,7 +487,15 @@ def main_map(argv):
     print(f'\ndense map {a.min_rpm:g}..{a.max_rpm:g} rpm every {a.step_rpm:g} rpm: {nodes} nodes x 2 directions, '
           f'built in {wall:.1f} s ({a.workers} workers; cache {cache_dir}; {"warm" if a.cache_dir else "cold"})')
     out['build_wall'] = wall
-    if a.mode == 'latency':
+    if a.mode == 'node-latency':
+        lat = node_latency(cache_dir, mc, a.max_evaluations, a.requests, log=None if a.quiet else print)
+        print_node_latency(lat, a.min_rpm, a.max_rpm)
+        out['node_latency'] = lat
+    elif a.mode == 'table':
+        rows = served_table(svc, a.min_rpm, a.max_rpm, a.exact_evaluations)
+        print_served_table(rows)
+        out['table'] = rows
+    elif a.mode == 'latency':
         svc.serve(svc.resolve(PlanRequest(a.min_rpm, 'intake', 'open')), svc.instant(svc.resolve(
             PlanRequest(a.min_rpm, 'intake', 'open'))))       # warm-up (imports, first allocations)
         times, kinds = serve_latency(svc, a.requests, a.min_rpm, a.max_rpm)
@@ -443,7 +590,7 @@ def print_timing(rows, direction, budget, gas_force):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] in ('map', 'latency'):
+    if argv and argv[0] in ('map', 'latency', 'node-latency', 'table'):
         return main_map(argv)
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--grid', type=float, nargs='+', default=[1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0])

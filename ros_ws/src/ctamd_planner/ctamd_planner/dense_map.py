@@ -49,7 +49,7 @@ from .cache import Entry, rpm_tag
 from .errors import PlannerError, SolverFailed
 from .optimiser import BernsteinShape, nelder_mead
 from .phase_plane import PhaseGrid, Problem
-from .plan import plan_from_profile
+from .plan import REFINE, plan_from_profile
 from .scheduler import Guard, GuardedGrid
 from .solvers import Solved
 from .verify import final_check, profile_ok
@@ -116,6 +116,7 @@ class Shapes:
 
     def __init__(self):
         self._base: dict[tuple, tuple] = {}
+        self._fine: dict[tuple, PhaseGrid] = {}
 
     def at(self, prob: Problem, degree: int) -> BernsteinShape:
         k = (prob.replace(rpm=1.0), degree)
@@ -133,6 +134,17 @@ class Shapes:
         # shape up to 1 % off the planned far-hump speed; the loop stops once converged)
         shape.passes = self.PASSES
         return shape
+
+    def fine(self, prob: Problem) -> PhaseGrid:
+        """The served plan's grid (plan.REFINE times finer) of prob, from one kept per problem family."""
+        k = prob.replace(rpm=1.0)
+        base = self._fine.get(k)
+        if base is None:
+            base = PhaseGrid(prob.replace(n_grid=prob.n_grid * REFINE))
+            if len(self._fine) >= self.MEMO:
+                self._fine.clear()
+            self._fine[k] = base
+        return base.at_speed(prob.replace(n_grid=prob.n_grid * REFINE))
 
 
 def degree_of(x) -> int:
@@ -165,6 +177,7 @@ class DenseMap:
         self.cancel = cancel
         self.nodes = np.array(config.nodes())
         self.shapes = Shapes()
+        self._lean: dict[tuple, int] = {}         # (family, lo, hi) → index of the lean that passed last
         self._served: dict[tuple, Solved] = {}   # (job key, rate) → in-between plan served (until polished)
         self._lock = threading.Lock()
         self._polishing: set[str] = set()         # job keys whose polish is queued or running
@@ -282,14 +295,44 @@ class DenseMap:
         what = f'interpolated between the map nodes {lo:g} and {hi:g} rpm'
         # Where the time limit binds, a shape a little short of it fails at this speed: lean the
         # weight towards the faster node's shape, in steps growing from 1/64 of the way, until the
-        # plan passes (the loss grows with the lean: the first that passes is the one to serve).
-        for f in self.LEAN:
+        # plan passes (the loss grows with the lean: the least that passes is the one to serve).
+        # Neighbouring speeds need about the same lean: start at the one that passed last in this
+        # interval, going down while the next smaller passes too, else up (~2 tries, not ~5).
+        def attempt(k):
+            f = self.LEAN[k]
             wk = w + (1.0 - w) * f
             x = (1.0 - wk) * e_lo.x + wk * e_hi.x
-            s = self._from_x(prob, rate, x, what if f == 0 else f'{what}, leaning {100 * f:.3g} % to {hi:g}')
-            if s is not None:
-                self.stats['interpolated'] += 1
-                return s, x
+            return self._from_x(prob, rate, x, what if f == 0 else f'{what}, leaning {100 * f:.3g} % to {hi:g}'), x
+
+        mk = (prob.replace(rpm=1.0), lo, hi)
+        k0 = self._lean.get(mk, 0)
+        best = None
+        s, x = attempt(k0)
+        if s is not None:
+            best = (k0, s, x)
+            for k in range(k0 - 1, -1, -1):
+                s, x = attempt(k)
+                if s is None:
+                    break
+                best = (k, s, x)
+        else:
+            for k in range(k0 + 1, len(self.LEAN)):
+                s, x = attempt(k)
+                if s is not None:
+                    best = (k, s, x)
+                    break
+            if best is None:
+                for k in range(k0 - 1, -1, -1):    # (the lean that passed last was needed nearer the upper node)
+                    s, x = attempt(k)
+                    if s is not None:
+                        best = (k, s, x)
+                        break
+        if best is not None:
+            if len(self._lean) > self.MEMO:
+                self._lean.clear()
+            self._lean[mk] = best[0]
+            self.stats['interpolated'] += 1
+            return best[1], best[2]
         near = e_lo if prob.rpm - lo < hi - prob.rpm else e_hi
         s = self._from_x(prob, rate, near.x, f'the nearer map node {near.rpm:g} rpm ({what} fails a limit)')
         if s is not None:
@@ -327,13 +370,15 @@ class DenseMap:
 
     def _solved(self, prob, rate, g, prof, what, evaluations, wall_time) -> Solved | None:
         """The served plan of a candidate profile, if it passes the final check (else None: the next)."""
-        plan = plan_from_profile(METHOD, g, prof, evaluations=evaluations, wall_time=wall_time)
+        plan = plan_from_profile(METHOD, g, prof, fine=self.shapes.fine(prob), evaluations=evaluations,
+                                 wall_time=wall_time)
         try:
             final_check(prob, plan, rate)
         except SolverFailed:
             self.stats['final_check_failed'] += 1
             return None
         plan.reference_gap = self.svc.reference_gap(prob, prof.loss)
+        plan.extra['gap_looked_up'] = True        # NaN: no reference stored at this speed (serve need not look again)
         plan.extra['map'] = what
         return Solved(plan, METHOD, True, what)
 

@@ -133,16 +133,19 @@ def _acceleration(a, theta, omega, current, ext):
 REFINE = 16     # the served plan's grid: each phase-plane interval split this many times
 
 
-def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, refine: int = REFINE, **kw) -> Plan:
+def plan_from_profile(method: str, grid: PhaseGrid, prof: Profile, refine: int = REFINE,
+                      fine: PhaseGrid | None = None, **kw) -> Plan:
     """The plan of a solution: its piecewise-linear current evaluated on a grid ``refine`` times finer.
 
     The optimiser's grid (~500 nodes) takes ω² linear in θ over each interval; the
     plant integrates the true torques, and the unstable swing between the humps
     amplifies the difference: a 480-node plan replayed open loop at 3000 rpm landed
     0.8 ms early at 0.196 m/s instead of 0.148.  Re-evaluated 16× finer (a few ms) the
-    same current's plan lands where the plant does; its metrics are the fine ones."""
+    same current's plan lands where the plant does; its metrics are the fine ones.  ``fine``: that
+    finer grid of the same problem if the caller keeps one (the dense map does: ~1 ms to build)."""
     if refine > 1 and not prof.stalled:
-        fine = PhaseGrid(grid.prob.replace(n_grid=grid.prob.n_grid * int(refine)))
+        if fine is None:
+            fine = PhaseGrid(grid.prob.replace(n_grid=grid.prob.n_grid * int(refine)))
         cur = np.interp(grid.d * fine.theta, grid.d * grid.theta, prof.current)
         fp = fine.evaluate(cur)
         if not fp.stalled:

@@ -137,7 +137,7 @@ class PlannerService:
             samples = final_check(job.problem, solved.plan, job.rate)     # checked by the map: kept samples
         plan = solved.plan
         m = plan.metrics()
-        if not math.isfinite(m['reference_gap']):
+        if not math.isfinite(m['reference_gap']) and not plan.extra.get('gap_looked_up'):
             plan.reference_gap = m['reference_gap'] = self.reference_gap(job.problem, m['ohmic_loss'])
         if solved.from_cache:
             m['solve_wall_time'] = 0.0

@@ -267,6 +267,13 @@ def test_a_grid_reused_at_another_speed_evaluates_as_a_fresh_one(built):
         a, b = dm.evaluate_x(reused, x), dm.evaluate_x(fresh, x)
         assert a.loss == b.loss and a.t_5_95 == b.t_5_95 and a.violations == b.violations
         assert np.array_equal(a.current, b.current)
+        # the served plan's fine grid, kept per problem family, gives the plan a fresh one gives
+        from ctamd_planner.plan import plan_from_profile
+        p1 = plan_from_profile('nelder_mead', reused.g, a, fine=shapes.fine(prob))
+        p2 = plan_from_profile('nelder_mead', fresh.g, b)
+        assert p1.problem == p2.problem
+        for k in ('t', 'theta', 'omega', 'current', 'voltage'):
+            assert np.array_equal(getattr(p1, k), getattr(p2, k)), k
 
 
 def test_polishes_queued_at_once_are_capped(service):
