@@ -317,7 +317,7 @@ def serve_latency(svc, n, lo, hi, seed=1):
     return times, kinds
 
 
-def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
+def node_latency(cache_dir, mc, budget, n, seed=2, log=print, node_params=()):
     """plan_trajectory round trips to a real planner node serving the map built in ``cache_dir``: n
     random speeds in the map's range (both directions, intake), after the node's presolve found
     every node cached.  Returns the times (s) and how each answer was served."""
@@ -335,17 +335,21 @@ def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
     except FileNotFoundError as e:
         raise SystemExit(f'{e}: bash scripts/setup.sh')
     domain = free_domain()
+    load = Path('/proc/loadavg').read_text().split()[:3] if Path('/proc/loadavg').exists() else '?'
     args = ['-p', f'cache_dir:={cache_dir}', '-p', 'presolve:=true', '-p', f'max_evaluations:={budget}',
             '-p', f'map.min_rpm:={mc.min_rpm:.1f}', '-p', f'map.max_rpm:={mc.max_rpm:.1f}',
             '-p', f'map.step_rpm:={mc.step_rpm:.1f}', '-p', f'map.refine:={str(mc.refine).lower()}']
+    for kv in node_params:
+        args += ['-p', kv]
     logf = Path(cache_dir) / 'planner_node.log'
     proc = NodeProcess([str(exe)], ros_env(domain), logf, ros_args=args)
     proc.start()
     ros = RosHarness('bench_planner_latency', domain)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
     cli = ros.client(PlanTrajectory, '/planner/plan_trajectory', qos)
-    out = {'times': [], 'kinds': {}, 'errors': [], 'provisional': 0}
+    out = {'times': [], 'kinds': {}, 'errors': [], 'provisional': 0, 'again': [], 'load': ' '.join(load)}
     rng = random.Random(seed)
+    asked = []
     try:
         if not ros.wait_for_service(cli, 60.0):
             raise SystemExit(f'planner did not come up; log {logf}')
@@ -363,6 +367,7 @@ def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
             call(mc.min_rpm + 100.0 * i, 'open')
         for i in range(n):
             rpm, d = round(rng.uniform(mc.min_rpm, mc.max_rpm), 2), rng.choice(('open', 'close'))
+            asked.append((rpm, d))
             dt, res = call(rpm, d)
             if res is None or res.code != 0:
                 out['errors'].append(f'{rpm:g} {d}: {None if res is None else (res.code, res.message)}')
@@ -374,6 +379,11 @@ def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
             out['kinds'][k] = out['kinds'].get(k, 0) + 1
             if log and i % 100 == 0:
                 log(f'[bench] {i}/{n}: {rpm:g} rpm {d}: {1e3 * dt:.2f} ms')
+        time.sleep(5.0)             # the queued polishes finish
+        for rpm, d in asked:        # the same speeds again: answered from the cache (polished) or the memo
+            dt, res = call(rpm, d)
+            if res is not None and res.code == 0:
+                out['again'].append(dt)
     finally:
         ros.close()
         out['node_exit'] = proc.stop()
@@ -382,13 +392,19 @@ def node_latency(cache_dir, mc, budget, n, seed=2, log=print):
 
 def print_node_latency(lat, lo, hi):
     t = lat['times']
-    print(f'\nserved latency through the planner node ({len(t)} random speeds in [{lo:g}, {hi:g}] rpm, client '
+    print(f'\nload average before: {lat.get("load", "?")}')
+    print(f'served latency through the planner node ({len(t)} random speeds in [{lo:g}, {hi:g}] rpm, client '
           'round trip in another process, wall clock):')
     if t:
         print(f'  median {1e3 * statistics.median(t):.2f} ms   p95 {1e3 * pct(t, 95):.2f} ms   '
               f'p99 {1e3 * pct(t, 99):.2f} ms   max {1e3 * max(t):.2f} ms')
     print('  served as: ' + ', '.join(f'{k} {v}' for k, v in sorted(lat['kinds'].items()))
           + f'; provisional {lat["provisional"]}')
+    a = lat['again']
+    if a:
+        print(f'  the same speeds asked again ({len(a)}; polished or remembered): median '
+              f'{1e3 * statistics.median(a):.2f} ms   p95 {1e3 * pct(a, 95):.2f} ms   p99 {1e3 * pct(a, 99):.2f} ms'
+              f'   max {1e3 * max(a):.2f} ms')
     for e in lat['errors'][:20]:
         print(f'  error: {e}')
     print(f'  node exit code after SIGINT: {lat.get("node_exit")}')
@@ -472,6 +488,8 @@ def main_map(argv):
                     help='build with map.refine (every interval midpoint polished into a node, halving the '
                          'spacing); then measure at 1/4 and 3/4 of each interval (the new intervals\' midpoints)')
     ap.add_argument('--quiet', action='store_true', help="no planner log lines")
+    ap.add_argument('--node-param', action='append', default=[], metavar='NAME:=VALUE',
+                    help='node-latency: a planner node parameter (repeatable), e.g. map.polish:=false')
     ap.add_argument('--json', help='write the rows here')
     a = ap.parse_args(argv)
     cache_dir = a.cache_dir or tempfile.mkdtemp(prefix='ctamd_bench_map_')
@@ -488,7 +506,8 @@ def main_map(argv):
           f'built in {wall:.1f} s ({a.workers} workers; cache {cache_dir}; {"warm" if a.cache_dir else "cold"})')
     out['build_wall'] = wall
     if a.mode == 'node-latency':
-        lat = node_latency(cache_dir, mc, a.max_evaluations, a.requests, log=None if a.quiet else print)
+        lat = node_latency(cache_dir, mc, a.max_evaluations, a.requests, log=None if a.quiet else print,
+                           node_params=a.node_param)
         print_node_latency(lat, a.min_rpm, a.max_rpm)
         out['node_latency'] = lat
     elif a.mode == 'table':

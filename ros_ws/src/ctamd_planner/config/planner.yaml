@@ -21,6 +21,7 @@ planner:
       refine: true                          # after the nodes, polish every interval midpoint into a node too (the spacing halved for ~1/4 of the build time)
       chains: 1                             # continuation chains per direction in the map build. 1: every node warm-starts from its faster neighbour, so one model gives the same map on every run; more chains use more solve workers, but where a chain starts from then depends on timing (1 … 8)
       max_polishes: 4                       # polishes queued at once (beyond: the served plan stays until asked again) (1 … 1000)
+      polish_processes: 1                   # worker processes the polishes run in (0: in the solve threads, where the Python around the compiled Nelder–Mead competes with the requests for the GIL) (0 … 8)
     cache_dir: ''                           # folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or ~/.cache/ctamd_planner)
     map_file: ''                            # plan map folder (plan_map's --out) whose plans for this model are installed in the cache at start-up ('' = none)
     method: 'nelder_mead'                   # default method of a request that names none (one of 'nelder_mead', 'reference', 'collocation', 'baseline')

@@ -30,6 +30,11 @@ cache entry of that speed (served from then on) and is handed to
 the client should ask again.  A plan at the speed itself that fails the final
 check (a cached or new solve) is replaced the same way (``fallback``).
 
+Polishes run in the solve pool's threads, or (``DenseMap.processes``, the node's
+``map.polish_processes``) in worker processes: the Nelder–Mead kernel releases
+the GIL, but the Python around it (evaluations, the 16x finer plan) competes
+with the requests served meanwhile.
+
 Every served plan carries ``reference_gap`` when a reference loss is known
 (``PlannerService.reference_gap``: a reference entry at that speed, else the
 service's ``gap`` seam for the collocation yardstick; NaN while neither exists).
@@ -40,6 +45,7 @@ import copy
 import math
 import threading
 import time
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from typing import Callable
 
@@ -55,6 +61,17 @@ from .solvers import Solved
 from .verify import final_check, profile_ok
 
 METHOD = 'nelder_mead'       # the method the map holds (the node's default)
+
+
+def polish_run(prob: Problem, x0, budget: int, time_limit: float | None):
+    """One polish's Nelder–Mead, (x, current, evaluations): what a worker process runs."""
+    r = nelder_mead(GuardedGrid(prob, Guard(None, time_limit, 'polish')), x0=x0, max_evaluations=budget)
+    return np.asarray(r.x, float), np.asarray(r.current, float), int(r.evaluations)
+
+
+def warm_up() -> bool:
+    """Import and load the compiled kernels in a worker process (the first polish is not slower)."""
+    return True
 
 
 @dataclass(frozen=True)
@@ -172,6 +189,7 @@ class DenseMap:
     def __init__(self, svc, config: MapConfig, submit: Callable | None = None,
                  on_polished: Callable | None = None, cancel: threading.Event | None = None):
         self.svc, self.cfg = svc, config
+        self.processes = None            # an executor of worker processes for the polishes (None: in-thread)
         self.submit = submit
         self.on_polished = on_polished or (lambda job, solved: None)
         self.cancel = cancel
@@ -458,13 +476,13 @@ class DenseMap:
             evaluations = 0
             for extra in self.FINAL_MARGINS:       # each from the served x0 (it passes the final check)
                 tighter = prob.replace(time_margin=prob.time_margin + extra) if extra else prob
-                r = nelder_mead(GuardedGrid(tighter, guard), x0=x0, max_evaluations=budget)
-                evaluations += int(r.evaluations)
-                if not profile_ok(tighter, r.profile):
+                x, current, n, prof = self._nelder_mead(tighter, x0, budget, guard)
+                evaluations += n
+                if not profile_ok(tighter, prof):
                     continue
-                # the loss of a current does not depend on the limits: r's is its loss at prob too
-                e = Entry(prob.rpm, METHOD, 'ok', r.current, np.asarray(r.x, float), float(r.profile.loss),
-                          evaluations, float(time.monotonic() - t0), budget)
+                # the loss of a current does not depend on the limits: its loss at prob too
+                e = Entry(prob.rpm, METHOD, 'ok', current, x, float(prof.loss), evaluations,
+                          float(time.monotonic() - t0), budget)
                 s = self._from_current(prob, job.rate, e.current, e.x, 'polished at this speed', e)
                 if s is not None:
                     break
@@ -489,6 +507,26 @@ class DenseMap:
         if publish:
             self.on_polished(job, s)
         return s
+
+    def _nelder_mead(self, prob, x0, budget, guard):
+        """(x, current, evaluations, profile) of a polish's Nelder–Mead: here, or in a worker process
+        (waited on in short steps, so a cancel or the deadline still stops the wait)."""
+        if self.processes is None:
+            r = nelder_mead(GuardedGrid(prob, guard), x0=x0, max_evaluations=budget)
+            return np.asarray(r.x, float), r.current, int(r.evaluations), r.profile
+        left = None if guard.deadline is None else max(0.0, guard.deadline - time.monotonic())
+        fut = self.processes.submit(polish_run, prob, np.asarray(x0, float), int(budget), left)
+        while True:
+            try:
+                x, current, n = fut.result(timeout=0.05)
+                break
+            except FutureTimeout:
+                try:
+                    guard.check()
+                except PlannerError:
+                    fut.cancel()
+                    raise
+        return x, current, n, self.shapes.at(prob, degree_of(x)).g.evaluate(current)
 
     def _forget(self, job):
         """Drop the served plans of job's key (every rate): the next request is answered afresh."""

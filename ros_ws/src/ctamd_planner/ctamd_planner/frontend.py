@@ -15,16 +15,22 @@
   workers; without a map, the speed grid × (open, close), fastest first.
   Either logs ``presolve i/n: ...`` and ``presolve done: ...``.
 * In-between speeds: a request the cache cannot answer gets the map's
-  in-between plan at once (its polish queued in the scheduler's pool); a
-  finished polish is published on the latched topic.
+  in-between plan at once, marked provisional (its polish queued in the
+  scheduler's pool, the Nelder–Mead itself in ``polish_processes`` worker
+  processes); a finished polish is published on the latched topic.
+* Publishing is off the answer's path: a served plan goes to a publisher
+  thread, so the response is sent without waiting for the second message.
 * Publish de-duplication: each served plan is published on its (valve kind,
   direction) history unless it is that pair's latest already.
 """
 from __future__ import annotations
 
+import multiprocessing
+import queue
 import threading
 import time
 import traceback
+from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -43,6 +49,7 @@ class FrontEndConfig:
     request_timeout: float = 300.0   # s a request waits for its solve
     grid: tuple = ()                 # rpm, presolved
     presolve: bool = True
+    polish_processes: int = 0        # worker processes of the map's polishes (0: in the solve threads)
 
 
 @dataclass
@@ -91,11 +98,20 @@ class PlannerFrontEnd:
         self._publish_lock = threading.Lock()
         self._presolve_thread: threading.Thread | None = None
         self._progress_lock = threading.Lock()
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()     # (pair, served) to publish, None: stop
+        self._publisher: threading.Thread | None = None
+        self.processes = None
         dense = service.map
         if dense is not None:       # polishes run in the solve pool; their plans are published
             dense.submit = getattr(scheduler, 'submit_call', None)
             dense.cancel = scheduler.cancel
             dense.on_polished = self._on_polished
+            if config.polish_processes > 0:
+                # forkserver: a fork of this (threaded, rclpy) process is unsafe; the server imports the
+                # planner once and forks each worker from there
+                ctx = multiprocessing.get_context('forkserver')
+                ctx.set_forkserver_preload(['ctamd_planner.dense_map'])
+                self.processes = dense.processes = ProcessPoolExecutor(int(config.polish_processes), mp_context=ctx)
 
     def _count(self, key: str):
         with self._stats_lock:
@@ -112,10 +128,7 @@ class PlannerFrontEnd:
                 served = self.handle(self.to_request(fields))
                 fill(served)
                 self._count('from_cache' if served.from_cache else 'solved')
-                try:
-                    self._publish(served)
-                except Exception as e:  # noqa: BLE001 - a publish failure must not lose the answer
-                    self.log.error(f'publish failed: {type(e).__name__}: {e}')
+                self._publish_later(served)
                 self.log.info(f'{served.message} [{1e3 * (time.monotonic() - t0):.1f} ms]')
                 return Answer(result_code(None), served.message, served)
             except PlannerError as e:
@@ -152,6 +165,26 @@ class PlannerFrontEnd:
                     self._waiting -= 1
         return self.svc.serve(job, solved)
 
+    def _publish_later(self, served: Served):
+        """Publish on the publisher thread (started with the front end), else here."""
+        if self._publisher is not None and self._publisher.is_alive():
+            self._outbox.put(served)
+            return
+        self._publish_safely(served)
+
+    def _publish_safely(self, served: Served):
+        try:
+            self._publish(served)
+        except Exception as e:  # noqa: BLE001 - a publish failure must not lose the answer
+            self.log.error(f'publish failed: {type(e).__name__}: {e}')
+
+    def _publishing(self):
+        while True:
+            served = self._outbox.get()
+            if served is None:
+                return
+            self._publish_safely(served)
+
     def _publish(self, served: Served):
         job = served.job
         pair = (job.valve_kind, job.direction)
@@ -176,7 +209,13 @@ class PlannerFrontEnd:
         return dense is not None and dense.handles_method(self.svc.cfg.method)
 
     def start(self):
-        """Start the presolve thread (if enabled and there is a map or a grid)."""
+        """Start the publisher, the polish processes and the presolve thread (if enabled and there is a
+        map or a grid)."""
+        self._publisher = threading.Thread(target=self._publishing, name='planner-publish', daemon=True)
+        self._publisher.start()
+        if self.processes is not None:
+            from .dense_map import warm_up
+            self.processes.submit(warm_up)
         if self.cfg.presolve and (self.uses_map() or self.grid):
             self._presolve_thread = threading.Thread(target=self.presolve, name='planner-presolve', daemon=True)
             self._presolve_thread.start()
@@ -284,6 +323,9 @@ class PlannerFrontEnd:
     def close(self):
         """Stop solves without waiting for them (they stop at their next evaluation)."""
         self.sched.shutdown()
+        self._outbox.put(None)
+        if self.processes is not None:
+            self.processes.shutdown(wait=False, cancel_futures=True)
 
     def wait_idle(self, timeout: float) -> bool:
         """Wait until no answer runs (waiting ones return once their solve is cancelled)."""

@@ -61,6 +61,8 @@ SCHEMA = Schema('planner', (
           'solve workers, but where a chain starts from then depends on timing', lo=1, hi=8),
     Param('map.max_polishes', 4, 'polishes queued at once (beyond: the served plan stays until asked again)',
           lo=1, hi=1000),
+    Param('map.polish_processes', 1, 'worker processes the polishes run in (0: in the solve threads, where '
+          'the Python around the compiled Nelder–Mead competes with the requests for the GIL)', lo=0, hi=8),
     Param('cache_dir', '', "folder of the on-disk plan cache ('' = $XDG_CACHE_HOME/ctamd_planner or "
           '~/.cache/ctamd_planner)'),
     Param('map_file', '', "plan map folder (plan_map's --out) whose plans for this model are installed in the "
@@ -113,7 +115,8 @@ def service_config(cfg: dict) -> ServiceConfig:
 
 def front_end_config(cfg: dict) -> FrontEndConfig:
     return FrontEndConfig(executor_threads=cfg['executor_threads'], request_timeout=cfg['request_timeout'],
-                          grid=tuple(cfg['speed_grid_rpm']), presolve=cfg['presolve'])
+                          grid=tuple(cfg['speed_grid_rpm']), presolve=cfg['presolve'],
+                          polish_processes=cfg['map.polish_processes'])
 
 
 def map_config(cfg: dict) -> MapConfig | None:

@@ -218,6 +218,28 @@ def test_the_polish_replaces_the_entry_and_is_handed_on(service):
     assert any(m.startswith('polish nelder_mead intake/open @ 4870 rpm') for m in log)
 
 
+def test_a_polish_in_a_worker_process_gives_the_entry_a_thread_gives(built, tmp_path):
+    """map.polish_processes: the polish's Nelder–Mead runs in another process, same result."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    entries = []
+    for k, procs in enumerate((None, ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('forkserver')))):
+        svc, _ = make(shutil.copytree(built[0], tmp_path / f'cache{k}'))
+        svc.map.submit = Inline()
+        svc.map.processes = procs
+        try:
+            j = job(svc, 4870.0)
+            svc.instant(j)
+            assert svc.map.submit.run()[0] is not None
+        finally:
+            if procs is not None:
+                procs.shutdown()
+        entries.append(svc.cache.get(j.problem, 'nelder_mead'))
+    a, b = entries
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.current, b.current) and a.loss == b.loss
+    assert a.evaluations == b.evaluations
+
+
 def test_concurrent_requests_and_polishes(built, tmp_path):
     d = shutil.copytree(built[0], tmp_path / 'cache')
     svc, log = make(d, MapConfig(4500.0, 5000.0, 250.0, polish_evaluations=60, chains=1, refine=False))
