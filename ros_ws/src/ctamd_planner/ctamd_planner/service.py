@@ -136,7 +136,10 @@ class PlannerService:
             solved = alt
             samples = final_check(job.problem, solved.plan, job.rate)     # checked by the map: kept samples
         plan = solved.plan
-        m = plan.metrics()
+        memo = plan.extra.get('metrics')      # a plan served again (the map's memo, a cached node)
+        if memo is None:
+            memo = plan.extra['metrics'] = plan.metrics()
+        m = dict(memo, reference_gap=float(plan.reference_gap))
         if not math.isfinite(m['reference_gap']) and not plan.extra.get('gap_looked_up'):
             plan.reference_gap = m['reference_gap'] = self.reference_gap(job.problem, m['ohmic_loss'])
         if solved.from_cache:

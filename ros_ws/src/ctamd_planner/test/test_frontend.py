@@ -248,6 +248,9 @@ def test_converters_round_trip_a_served_plan():
     assert msg.metrics.switches_needed == 4 and msg.metrics.evaluations == 0
     resp = converters.fill_response(PlanTrajectory.Response(), a)
     assert (resp.code, resp.message, resp.from_cache) == (R.SUCCESS, a.message, False)
+    assert resp.provisional is False
+    s.solved.plan.extra['provisional'] = True        # the map's fallback / unpolished in-between plan
+    assert converters.fill_response(PlanTrajectory.Response(), a).provisional is True
 
 
 def test_converters_of_a_failure_and_of_a_default_request():
@@ -256,7 +259,7 @@ def test_converters_of_a_failure_and_of_a_default_request():
     resp.trajectory.time = [0.0, 1.0]
     resp = converters.fill_response(resp, fe.answer(PlanTrajectory.Request()))     # all fields at 0 / ''
     assert resp.code == R.INVALID_REQUEST and 'engine_speed_rpm must be > 0' in resp.message
-    assert len(resp.trajectory.time) == 0 and not resp.from_cache
+    assert len(resp.trajectory.time) == 0 and not resp.from_cache and not resp.provisional
     with pytest.raises(InvalidRequest) as e:
         converters.plan_request(request(direction='sideways'))
     assert e.value.field == 'direction'
