@@ -15,7 +15,7 @@ SCHEMA = parameters.SCHEMA
 
 def test_every_own_parameter_is_read_only_and_numbers_have_ranges():
     own = [p for p in SCHEMA if p.name not in SHARED]
-    assert len(own) == 30 and not SCHEMA.live
+    assert len(own) == 31 and not SCHEMA.live
     for p in own:
         if p.scalar_type in (int, float):
             assert p.lo is not None and p.hi is not None, p.name
@@ -27,6 +27,7 @@ def test_defaults_are_the_service_defaults():
     assert parameters.service_config(cfg) == ServiceConfig()
     fe = parameters.front_end_config(cfg)
     assert (fe.executor_threads, fe.request_timeout, fe.presolve) == (6, 300.0, True)
+    assert fe.polish_processes == 1            # the node polishes in a worker process (the in-process default: 0)
     assert fe.grid == (1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0)
     assert parameters.map_config(cfg) == MapConfig()        # one continuation chain per solve worker
     assert parameters.map_config(SCHEMA.resolve({'map.enabled': False})) is None
