@@ -18,8 +18,8 @@ mechanical period ≈ 6.6 ms, the fastest electrical-angle rate ≈ 1000 rad/s
 stroke and, with no stiff contact spring, stable with a large margin; a
 variable-step solver (solve_ivp) per control step would cost ~1000× more.
 Everything is vectorised across valves: one numpy call serves all of them.
-The numba backend (ctamd_sim.stepper) runs the same sub-step compiled and uses
-only this class's public state and methods.
+The numba backend (ctamd_sim.stepper, ctamd_sim._kernel) runs the same sub-step
+and the same event integrator compiled, on this class's public state.
 
 **Contacts** (seat θm,seat and open stop θm,stop, ±92° el by default) are events,
 not springs: a sub-step whose end lies beyond a contact is re-integrated from
@@ -220,15 +220,6 @@ class Plant:
         self.e_bus += cbus * q
         if cclamp is not None:
             self.e_clamp += cclamp * q
-
-    def resolve_events(self, idx, t, h, V, sig, cond, cbus, cclamp):
-        """Integrate valves ``idx`` over [t, t+h] from their current state with the event
-        integrator and add their energies (V, cbus, cclamp: per valve over this sub-step)."""
-        for i in idx:
-            self.th[i], self.om[i], self.I[i], q, w = self._event_step(i, t, h, V, sig, cond)
-            self.e_ohmic[i] += self.R * w
-            self.e_bus[i] += cbus[i] * q
-            self.e_clamp[i] += cclamp[i] * q
 
     # -- the scalar event integrator (rare: a few events per valve per stroke) ----------
     def _shape_maps_1(self, th):

@@ -9,7 +9,8 @@ ideal sensors.  Two implementations, chosen by the ``backend`` config key:
   vectorised numpy;
 - :class:`NumbaStepper` ('numba'): one compiled call per control step
   (ctamd_sim._kernel) running the same equations (ctamd_model.equations);
-  valves with an event go back to Plant.resolve_events, as in the numpy path.
+  valves with an event go through the compiled event integrator (the twin of
+  Plant._event_step), latched valves at 0 V take the closed-form sub-step.
 
 'auto' picks numba when it is installed and the torque shapes compile.  Both
 use only the plant's and the drive's public state and methods.
@@ -25,7 +26,7 @@ from ctamd_model import ParameterError, lift
 from . import _kernel
 from .drive import Drive
 from .effects import Sensors
-from .plant import SEAT, STOP, Plant
+from .plant import FREE, MAX_EVENTS_PER_SUBSTEP, SEAT, STOP, Plant
 
 
 class Stepper(Protocol):
@@ -94,17 +95,44 @@ class NumbaStepper(_Stepping):
     def __init__(self, plant: Plant, drive: Drive, dt: float, substeps: int, check_trip):
         super().__init__(plant, drive, dt, substeps, check_trip)
         n = plant.n
-        self._ev = np.zeros(n, dtype=bool)
         self._zeros = np.zeros(n)
         self._ones = np.ones(n)
         self._rows = None        # (V2, cb2, cc2, sig) of the zero-order hold, reused between steps
         self._dargs = None
+        self.lat_c = _kernel.latched_coefficients(plant.P, dt / substeps)
+        cap = n * substeps * MAX_EVENTS_PER_SUBSTEP       # every event one control step can hold
+        self.imp, self.rel = np.zeros((cap, 4)), np.zeros((cap, 3))
+        self.n_imp, self.n_rel = np.zeros(1, np.int64), np.zeros(1, np.int64)
         # compile (or load from numba's cache) now, not in the first step
         z = np.zeros(1)
         _kernel.run_substeps(0, 0, 0.0, 1e-6, z.copy(), z.copy(), z.copy(), np.zeros((0, 1)), np.zeros((0, 1)),
                              np.zeros((0, 1)), z, np.ones(1), np.full(1, -np.inf), np.ones(1),
                              np.zeros(1, np.int8), np.zeros(1, bool), np.zeros(1, bool), 1.0, plant.P, -1.0, 1.0,
-                             np.zeros(1, bool), z.copy(), z.copy(), z.copy())
+                             self.lat_c, np.zeros(1, bool), 0.0, 0.0, 1.0, z.copy(), z.copy(), z.copy(),
+                             self.imp, self.n_imp, self.rel, self.n_rel)
+
+    def kernel_args(self, t0, V2, cb2, cc2, sig_a, cond_a, tripped):
+        """The plant's part of run_substeps' arguments (also for ctamd_bringup's composed loop)."""
+        plant = self.plant
+        return (t0, self.dt / self.nsub, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a, plant.gas_t0,
+                plant.free, plant.latched, plant.stuck, tripped, self.drive.current_limit, plant.P, plant.th_seat,
+                plant.th_stop, self.lat_c, plant.gas_armed, plant.gasA, plant.e, plant.latch_omega,
+                plant.e_ohmic, plant.e_bus, plant.e_clamp, self.imp, self.n_imp, self.rel, self.n_rel)
+
+    def drain_events(self):
+        """The kernel's impacts and releases into the plant's logs (and its latched/gas flags)."""
+        ni, nr = int(self.n_imp[0]), int(self.n_rel[0])
+        if not (ni or nr):
+            return
+        plant = self.plant
+        for t, i, side, om in self.imp[:ni].tolist():
+            plant.impacts.append((t, int(i), int(side), om))
+        for t, i, side in self.rel[:nr].tolist():
+            plant.releases.append((t, int(i), int(side)))
+        self.n_imp[0] = self.n_rel[0] = 0
+        plant.any_latched = bool((plant.latched != FREE).any())
+        if nr and plant.gasA:
+            plant.gas_any = bool(np.any(plant.gas_t0 > -np.inf))
 
     def step(self, voltage, t0, tripped, open_circuit):
         cond = (~open_circuit).astype(float) if open_circuit.any() else None
@@ -113,28 +141,22 @@ class NumbaStepper(_Stepping):
         return self._step_zoh(voltage, t0, tripped, open_circuit, cond)
 
     def _loop(self, arrays, sig, cond, t0, retrip):
-        """Run the compiled sub-steps; located events and over-current trips go back through
+        """Run the compiled sub-steps (events included); over-current trips go back through
         Python.  ``retrip()`` gives new (V2, cb2, cc2, sig_a, sig) after a trip.  Returns V2."""
-        plant, nsub = self.plant, self.nsub
-        h = self.dt / nsub
+        nsub = self.nsub
         V2, cb2, cc2, sig_a = arrays
         cond_a = self._ones if cond is None else cond
-        ev = self._ev
-        limit = self.drive.current_limit
-        tripped = self._tripped
         j = 0
         while j < nsub:
-            j, status = _kernel.run_substeps(
-                j, nsub, t0, h, plant.th, plant.om, plant.I, V2, cb2, cc2, sig_a, cond_a, plant.gas_t0, plant.free,
-                plant.latched, plant.stuck, tripped, limit, plant.P, plant.th_seat, plant.th_stop, ev,
-                plant.e_ohmic, plant.e_bus, plant.e_clamp)
+            j, status = _kernel.run_substeps(j, nsub, *self.kernel_args(t0, V2, cb2, cc2, sig_a, cond_a,
+                                                                        self._tripped))
             if status == _kernel.STATUS_DONE:
                 break
-            if status == _kernel.STATUS_EVENTS:
-                plant.resolve_events(np.flatnonzero(ev).tolist(), t0 + j * h, h, V2[j], sig, cond, cb2[j], cc2[j])
-            if self.check_trip():     # STATUS_CHECK_TRIP, or after events
+            self.drain_events()
+            if self.check_trip():     # STATUS_CHECK_TRIP
                 V2, cb2, cc2, sig_a, sig = retrip()
             j += 1
+        self.drain_events()
         return V2
 
     def _step_zoh(self, voltage, t0, tripped, oc, cond):
