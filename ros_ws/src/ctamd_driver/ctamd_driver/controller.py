@@ -36,8 +36,44 @@ import numpy as np
 
 from ctamd_model import ActuatorParams, DriveParams
 from ctamd_model import equations as eq
+from ctamd_model.jit import jitable, where
 
 from .fastmodel import FastModel
+
+# the law's constants, packed (TrackingController.K)
+(K_JKP, K_JKD, K_GD, K_EPS2, K_FBMAX, K_IMAX, K_SIGN, K_R, K_KPI, K_L_DT, K_IGUARD, K_VMAX, K_DT, K_KII, K_KAW,
+ K_L) = range(16)
+
+
+@jitable
+def tracking_law(kf_hat, kf_ref, theta_r, omega_r, current_r, voltage_r, theta_hat, omega_hat, dist_hat,
+                 current_meas, x_i, fb_enable, ff_current, ff_didt, K, P):
+    """The control law of one step (module doc), for arrays (numpy) or one valve (compiled):
+    (V saturated, I*, I_ff, next integrator state).  kf_hat, kf_ref: k_f at θ̂ and θr."""
+    t_fb = K[K_JKP] * (theta_r - theta_hat) + K[K_JKD] * (omega_r - omega_hat)
+    if K[K_GD] != 0.0:
+        t_fb = t_fb - K[K_GD] * dist_hat
+    d_i = np.minimum(np.maximum(t_fb * kf_hat / (kf_hat * kf_hat + K[K_EPS2]), -K[K_FBMAX]), K[K_FBMAX])
+    if fb_enable is not None:
+        d_i = where(fb_enable, d_i, 0.0)
+    i_ff = current_r
+    if ff_current is not None:
+        i_ff = current_r + ff_current
+    i_ref = np.minimum(np.maximum(i_ff + d_i, -K[K_IMAX]), K[K_IMAX])
+    if K[K_SIGN] != 0.0:
+        i_ref = where(i_ref * K[K_SIGN] < 0, 0.0, i_ref)
+    e = i_ref - current_meas
+    v_un = voltage_r + kf_hat * omega_hat - kf_ref * omega_r + K[K_R] * (i_ref - current_r) + K[K_KPI] * e + x_i
+    if ff_didt is not None:
+        v_un = v_un + K[K_L] * ff_didt
+    # one-step current guard: the voltage may not drive |I| beyond current_guard·limit
+    # within the next step (the coil equation solved for V), whatever the references say
+    base = eq.coil_voltage(kf_hat, omega_hat, current_meas, 0.0, P)     # holds the current
+    lo = base + K[K_L_DT] * (-K[K_IGUARD] - current_meas)
+    hi = base + K[K_L_DT] * (K[K_IGUARD] - current_meas)
+    v = np.minimum(np.maximum(np.minimum(np.maximum(v_un, lo), hi), -K[K_VMAX]), K[K_VMAX])
+    x_next = x_i + K[K_DT] * (K[K_KII] * e + K[K_KAW] * (v - v_un))
+    return v, i_ref, i_ff, x_next
 
 
 @dataclass(frozen=True)
@@ -89,6 +125,9 @@ class TrackingController:
         self.i_guard = gains.current_guard * drive.current_limit
         self.v_max = gains.voltage_margin * drive.bus_voltage
         self.sign = drive.current_sign if drive.unipolar else 0
+        self.K = (self.fm.J * self.kp, self.fm.J * self.kd, float(gains.disturbance_gain), self.eps2,
+                  float(gains.fb_current_max), self.i_max, float(self.sign), self.fm.R, self.kp_i, self.fm.L / self.dt,
+                  self.i_guard, self.v_max, self.dt, self.ki_i, self.k_aw, self.fm.L)
         self.x_i = np.zeros(self.n)
 
     def reset(self, mask=None):
@@ -110,28 +149,10 @@ class TrackingController:
         All inputs are finite float arrays (the caller replaces NaN).
         """
         fm = self.fm
-        kf_hat = fm.kf(theta_hat)
-        kf_ref = fm.kf(theta_r)
-        t_fb = (fm.J * self.kp) * (theta_r - theta_hat) + (fm.J * self.kd) * (omega_r - omega_hat)
-        if self.g.disturbance_gain:
-            t_fb = t_fb - self.g.disturbance_gain * dist_hat
-        d_i = np.clip(t_fb * kf_hat / (kf_hat * kf_hat + self.eps2), -self.g.fb_current_max, self.g.fb_current_max)
-        if fb_enable is not None:
-            d_i = np.where(fb_enable, d_i, 0.0)
-        i_ff = current_r if ff_current is None else current_r + ff_current
-        i_ref = self.clamp_current(i_ff + d_i)
-        e = i_ref - current_meas
-        v_un = voltage_r + kf_hat * omega_hat - kf_ref * omega_r + fm.R * (i_ref - current_r) \
-            + self.kp_i * e + self.x_i
-        if ff_didt is not None:
-            v_un = v_un + fm.L * ff_didt
-        # one-step current guard: the voltage may not drive |I| beyond current_guard·limit
-        # within the next step (the coil equation solved for V), whatever the references say
-        base = eq.coil_voltage(kf_hat, omega_hat, current_meas, 0.0, fm.Pv)     # holds the current
-        lo = base + (fm.L / self.dt) * (-self.i_guard - current_meas)
-        hi = base + (fm.L / self.dt) * (self.i_guard - current_meas)
-        v = np.clip(np.clip(v_un, lo, hi), -self.v_max, self.v_max)
-        self.x_i = np.where(active, self.x_i + self.dt * (self.ki_i * e + self.k_aw * (v - v_un)), 0.0)
+        v, i_ref, i_ff, x_next = tracking_law(fm.kf(theta_hat), fm.kf(theta_r), theta_r, omega_r, current_r, voltage_r,
+                                              theta_hat, omega_hat, dist_hat, current_meas, self.x_i, fb_enable,
+                                              ff_current, ff_didt, self.K, fm.Pv)
+        self.x_i = np.where(active, x_next, 0.0)
         v = np.where(active, v, 0.0)
         i_ref = np.where(active, i_ref, 0.0)
         return ControlOutput(v, i_ref, np.where(active, i_ref - i_ff, 0.0))

@@ -36,8 +36,26 @@ import numpy as np
 
 from ctamd_model import ActuatorParams
 from ctamd_model import equations as eq
+from ctamd_model.jit import jitable
 
 from .fastmodel import FastModel
+
+
+@jitable
+def predict(th, om, d, i0, v, dt, P, maps):
+    """The predictor over one step (module doc), for arrays (numpy) or one valve (compiled):
+    (θ⁻, ω⁻, dI/dt at the step's start).  ``maps``: a table shape's numpy maps, None for the
+    sinusoid fast path."""
+    if maps is None:
+        k0 = eq.torque_factor_fast(th, P)
+        kf1, tc1 = eq.torque_maps(th + (0.5 * dt) * om, P)
+    else:
+        k0 = maps(th)[0]
+        kf1, tc1 = maps(th + (0.5 * dt) * om)
+    didt = eq.current_rate(k0, om, i0, v, None, None, P)
+    i_avg = i0 + (0.5 * dt) * didt
+    a = eq.acceleration(kf1, tc1, om, i_avg, 0.0, None, d, P)
+    return th + om * dt + (0.5 * dt * dt) * a, om + a * dt, didt
 
 
 def _ackermann(A, Cp, poles):
@@ -115,12 +133,7 @@ class StateObserver:
             self.initialised |= fresh
         # predict over the step that just ended, with the previous current and the applied voltage
         th, om, d, i0 = self.theta, self.omega, self.dist, self.current
-        didt = eq.current_rate(fm.kf(th), om, i0, v, None, None, fm.Pv)
-        i_avg = i0 + (0.5 * dt) * didt
-        kf1, tc1 = fm.maps(th + (0.5 * dt) * om)
-        a = eq.acceleration(kf1, tc1, om, i_avg, 0.0, None, d, fm.Pv)
-        th_p = th + om * dt + (0.5 * dt * dt) * a
-        om_p = om + a * dt
+        th_p, om_p, didt = predict(th, om, d, i0, v, dt, fm.Pv, fm.torque_maps.shapes)
         e = th_m - th_p if all_ok else np.where(ok, th_m - th_p, 0.0)
         self.theta = th_p + self.L[0] * e
         self.omega = om_p + self.L[1] * e
