@@ -45,9 +45,11 @@ from .log_throttle import LogThrottle
 from .observer import StateObserver
 from .plans import Plan, PlanError, PlanSample, PlanStore, ReplanPolicy
 from .supervisor import Supervisor, fault_names
+from .compiled import IDLE, LANDING, PRECHARGE, STEP_DONE, STEP_LOG_FULL, TRACK
+from .compiled import available as compiled_available
+from .stepping import CompiledStep
 from .timing import EventScheduler, build_valve_timing, parse_valve_name
 
-IDLE, PRECHARGE, TRACK, LANDING = range(4)
 
 
 @dataclass
@@ -177,13 +179,16 @@ class DriverCore:
         self._no_sel = (np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool))
         self._kind_key = None
         self._can_open_arr = np.zeros(n, dtype=bool)
-        self._lock: list[Plan | None] = [None] * n       # plan of each valve's pending event
+        self._lock_list: list[Plan | None] = [None] * n       # plan of each valve's pending event
+        self.compiled = None
         self._lead = np.full(n, np.nan)
         self._lock_rpm = np.full(n, -1.0)
         self._lock_ver = np.full(n, -1)
         self._lock_store_ver = -1
         self._timeout_steps = int(math.ceil(config.supervisor.landing_timeout_s / dt))
         self._last_seated = self._last_at_stop = None
+        # the compiled step (None: numba missing or a table torque shape; the numpy path then)
+        self.compiled = CompiledStep(self) if (compiled_available() and self.fm.fast) else None
 
     # -- inputs ----------------------------------------------------------------
     def add_plan(self, plan: Plan, prepared: bool = False) -> Plan:
@@ -385,6 +390,18 @@ class DriverCore:
         lead_c = np.where(self.scheduler.pending_open, np.nan, self._lead)
         return lead_o, lead_c, can_open
 
+    @property
+    def _lock(self) -> list:
+        """The plan locked for each valve's pending event (the compiled step's, when it ran last)."""
+        k = self.compiled
+        if k is not None and k.owner == 'kernel':
+            return [k.bank.plan(s) for s in k.lock_slot]
+        return self._lock_list
+
+    @_lock.setter
+    def _lock(self, plans):
+        self._lock_list = list(plans)
+
     def _unlock(self, i):
         self._lock[i] = None
         self._lead[i] = np.nan
@@ -397,12 +414,47 @@ class DriverCore:
         Stages, in order, each reading what the earlier ones left: measure (the
         sample, validated) → observe → advance (transitions in progress, landings)
         → reference (each valve's plan sample) → supervise (faults, aborts) →
-        schedule (events that start now) → control → record.
+        schedule (events that start now) → control → record.  They run compiled
+        (ctamd_driver.compiled) unless the step needs the numpy path below, which
+        is also the reference the compiled step is tested against.
         """
-        self.counters['steps'] += 1
         if now is not None:
             self.supervisor.heartbeat(now)
         engine = self._engine_at(m, engine)
+        k = self.compiled
+        if k is not None and k.usable():
+            seated = np.asarray(m.seated, dtype=bool)
+            at_stop = np.asarray(m.at_stop, dtype=bool)
+            i_m = np.asarray(m.current, dtype=float)
+            fault = getattr(m, 'fault', None)
+            st = k.step(float(m.time), np.asarray(m.theta_m, dtype=float), i_m, seated, at_stop,
+                        np.asarray(m.voltage, dtype=float),
+                        np.asarray(fault if fault is not None else self._no_fault, dtype=np.int64),
+                        np.asarray(getattr(m, 'impact_count', self._zeros_i), dtype=np.int64),
+                        np.asarray(m.last_impact_velocity, dtype=float), engine.crank_angle_deg, engine.speed_rpm,
+                        int(engine.cycle))
+            if st == STEP_LOG_FULL:
+                k.drain()
+                st = k.step(float(m.time), np.asarray(m.theta_m, dtype=float), i_m, seated, at_stop,
+                            np.asarray(m.voltage, dtype=float),
+                            np.asarray(fault if fault is not None else self._no_fault, dtype=np.int64),
+                            np.asarray(getattr(m, 'impact_count', self._zeros_i), dtype=np.int64),
+                            np.asarray(m.last_impact_velocity, dtype=float), engine.crank_angle_deg,
+                            engine.speed_rpm, int(engine.cycle))
+            if st == STEP_DONE:
+                k.drain()
+                self._last_seated, self._last_at_stop = seated, at_stop
+                self.state = k.state(m.step, float(m.time), seated, at_stop)
+                self.last_voltage = self.state['output_voltage']
+                return self.last_voltage.copy()
+        if k is not None:
+            k.drain()
+            k.to_python()
+        return self.step_numpy(m, engine)
+
+    def step_numpy(self, m, engine: EngineInput) -> np.ndarray:
+        """The step on the numpy path (``engine``: _engine_at's)."""
+        self.counters['steps'] += 1
         s = self._measure(m)
         if self.supervisor.global_faults and self.supervisor.check_recovery(
                 (s.seated | s.at_stop) & (self.phase == IDLE), s.sensor_ok, s.plant_fault):
