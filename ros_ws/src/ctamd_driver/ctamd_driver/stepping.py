@@ -101,6 +101,7 @@ class CompiledStep:
         self.owner = 'python'        # whose plan references are current: 'python' (Plan lists) or 'kernel' (slots)
         self.steps = 0               # steps done by the kernel
         self._args = None
+        self._i_m = np.zeros(n)      # the measured current of the last step (DriverCore.state)
 
     # -- when the kernel may run -------------------------------------------------------
     def usable(self) -> bool:

@@ -40,6 +40,7 @@ from ctamd_model.jit import FINGERPRINT, available, njit
 from ctamd_model.kinematics import lift_of
 
 STATUS_DONE, STATUS_CHECK_TRIP = 0, 2
+SIM_DONE, SIM_TRIP, SIM_LOG_FULL, SIM_NOISE = 0, 1, 2, 3
 
 
 def latched_coefficients(P, h):
@@ -321,18 +322,10 @@ def _build(fingerprint):
         return count
 
     @njit(cache=True)
-    def measure(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop):
-        """Compiled twin of the ideal/quantised sensors plus the landing arming flags; returns
-        fresh (theta, omega, current, lift, seated, at_stop)."""
+    def measure_into(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop,
+                     tm, wm, cm, lm, st, sp):
+        """The ideal/quantised sensors plus the landing arming flags, into the given arrays."""
         n = th.shape[0]
-        tm = np.empty(n)
-        wm = np.empty(n)
-        cm = np.empty(n)
-        lm = np.empty(n)
-        st = np.empty(n, dtype=np.bool_)
-        sp = np.empty(n, dtype=np.bool_)
-        if fingerprint == 0:
-            return tm, wm, cm, lm, st, sp
         inv = 1.0 / (stop - seat)
         for i in range(n):
             x = th[i]
@@ -348,12 +341,105 @@ def _build(fingerprint):
                 armed_seat[i] = True
             if frac < 1.0 - band:
                 armed_stop[i] = True
+
+    @njit(cache=True)
+    def measure(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop):
+        """Compiled twin of the ideal/quantised sensors plus the landing arming flags; returns
+        fresh (theta, omega, current, lift, seated, at_stop)."""
+        n = th.shape[0]
+        tm = np.empty(n)
+        wm = np.empty(n)
+        cm = np.empty(n)
+        lm = np.empty(n)
+        st = np.empty(n, dtype=np.bool_)
+        sp = np.empty(n, dtype=np.bool_)
+        if fingerprint == 0:
+            return tm, wm, cm, lm, st, sp
+        measure_into(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop,
+                     tm, wm, cm, lm, st, sp)
         return tm, wm, cm, lm, st, sp
 
-    return rk4_scalar, acceleration_scalar, run_substeps, drive_zoh, measure
+    @njit(cache=True)
+    def sim_step(v_cmd, ds, tripped, oc, sign, lo, hi, single, unipolar, vbus, vclamp, tol, V2, cb2, cc2, sig_a,
+                 cond_a, gas_t0, free, latched, stuck, limit, P, seat, stop, lat_c, gas_armed, gasA, restitution,
+                 latch_omega, th, om, I, e_ohmic, e_bus, e_clamp, imp, n_imp, rel, n_rel, nsub, dt, crank, si,
+                 r, armed_seat, armed_stop, last_v, land_count, ilog, n_ilog, rlog, n_rlog, q, band, measure_velocity,
+                 sigma, noise, noise_row, m_th, m_om, m_cur, m_lift, m_seat, m_stop, applied, counters, backup):
+        """One EngineSim step without faults, gas force or PWM (ctamd_bringup's composed loop):
+        drive → sub-steps with events → crank → impacts and landings → sensors.  Returns SIM_DONE;
+        SIM_TRIP (an over-current trip: the plant is put back as it was, EngineSim.step must run
+        it), or SIM_LOG_FULL / SIM_NOISE before anything changed (drain the logs, refill the noise)."""
+        n = th.shape[0]
+        if n_ilog[0] + imp.shape[0] > ilog.shape[0] or n_rlog[0] + rel.shape[0] > rlog.shape[0]:
+            return SIM_LOG_FULL
+        if sigma != 0.0 and noise_row[0] >= noise.shape[0]:
+            return SIM_NOISE
+        if fingerprint == 0:
+            return SIM_DONE
+        for i in range(n):      # the plant as it was, should an over-current trip need EngineSim.step
+            backup[0, i], backup[1, i], backup[2, i], backup[3, i] = th[i], om[i], I[i], latched[i]
+            backup[4, i], backup[5, i], backup[6, i], backup[7, i] = free[i], e_ohmic[i], e_bus[i], e_clamp[i]
+        nclamp = drive_zoh(v_cmd, ds, tripped, oc, sign, lo, hi, single, unipolar, vbus, vclamp, tol, V2, cb2, cc2,
+                           sig_a)
+        t0 = si[0] * dt
+        n_imp[0] = 0
+        n_rel[0] = 0
+        j, status = run_substeps(0, nsub, t0, dt / nsub, th, om, I, V2, cb2, cc2, sig_a, cond_a, gas_t0, free,
+                                 latched, stuck, tripped, limit, P, seat, stop, lat_c, gas_armed, gasA, restitution,
+                                 latch_omega, e_ohmic, e_bus, e_clamp, imp, n_imp, rel, n_rel)
+        if status != STATUS_DONE:
+            for i in range(n):
+                th[i], om[i], I[i], latched[i] = backup[0, i], backup[1, i], backup[2, i], backup[3, i]
+                free[i], e_ohmic[i], e_bus[i], e_clamp[i] = backup[4, i], backup[5, i], backup[6, i], backup[7, i]
+            n_imp[0] = 0
+            n_rel[0] = 0
+            return SIM_TRIP
+        counters[0] += nclamp
+        for i in range(n):
+            applied[i] = V2[0, i]
+        # the crank (Crank.step)
+        s0 = crank[0]
+        dmax = crank[3] * dt
+        s1 = s0 + min(max(crank[2] - s0, -dmax), dmax)
+        crank[0] = s1
+        crank[1] += 3.0 * (s0 + s1) * dt
+        si[0] += 1
+        # impacts: a landing is the first impact after the valve left the contact's band (EngineSim)
+        k = si[0] - 1
+        for e in range(n_imp[0]):
+            t, i, side, omc = imp[e, 0], int(imp[e, 1]), int(imp[e, 2]), imp[e, 3]
+            vel = abs(r * omc)
+            landing = armed_seat[i] if side == -1 else armed_stop[i]
+            if landing:
+                if side == -1:
+                    armed_seat[i] = False
+                else:
+                    armed_stop[i] = False
+                last_v[i] = vel
+                land_count[i] += 1
+            w = n_ilog[0]
+            ilog[w, 0], ilog[w, 1], ilog[w, 2], ilog[w, 3], ilog[w, 4], ilog[w, 5] = (t, k, i, side, vel,
+                                                                                   1.0 if landing else 0.0)
+            n_ilog[0] = w + 1
+        for e in range(n_rel[0]):
+            w = n_rlog[0]
+            rlog[w, 0], rlog[w, 1], rlog[w, 2] = rel[e, 0], rel[e, 1], rel[e, 2]
+            n_rlog[0] = w + 1
+        n_imp[0] = 0
+        n_rel[0] = 0
+        measure_into(th, om, I, latched, q, r, seat, stop, band, measure_velocity, armed_seat, armed_stop,
+                     m_th, m_om, m_cur, m_lift, m_seat, m_stop)
+        if sigma != 0.0:
+            row = noise_row[0]
+            for i in range(n):
+                m_cur[i] = m_cur[i] + sigma * noise[row, i]
+            noise_row[0] = row + 1
+        return SIM_DONE
+
+    return rk4_scalar, acceleration_scalar, run_substeps, drive_zoh, measure, sim_step
 
 
 if available():
-    rk4_scalar, acceleration_scalar, run_substeps, drive_zoh, measure = _build(FINGERPRINT)
+    rk4_scalar, acceleration_scalar, run_substeps, drive_zoh, measure, sim_step = _build(FINGERPRINT)
 
 __all__ = ['available', 'latched_coefficients', 'STATUS_DONE', 'STATUS_CHECK_TRIP']

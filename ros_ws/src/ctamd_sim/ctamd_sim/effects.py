@@ -17,7 +17,11 @@ class Sensors:
     encoder_bits > 0: θ is rounded to 2π/2^bits (round-to-nearest, so the
     error is at most half a count).  current_noise: Gaussian, A rms, one draw
     per valve per step whatever the faults, so the stream stays reproducible.
+    The draws come in blocks of NOISE_BLOCK steps (``noise``, row ``noise_row``
+    next): the Generator gives the same numbers in blocks as one step at a
+    time, and a compiled loop reads the rows too (ctamd_sim._kernel.sim_step).
     """
+    NOISE_BLOCK = 1024
 
     def __init__(self, n: int, encoder_bits: int = 0, current_noise: float = 0.0,
                  measure_velocity: bool = True, seed: int = 0):
@@ -30,6 +34,14 @@ class Sensors:
 
     def reset(self):
         self.rng = np.random.default_rng(self.seed)
+        self.noise = np.zeros((0, self.n))
+        self.noise_row = np.zeros(1, np.int64)     # (an array: the compiled loop advances it)
+
+    def refill(self):
+        """The next block of draws (the rest of the current block first)."""
+        rest = self.noise[int(self.noise_row[0]):]
+        self.noise = np.ascontiguousarray(np.concatenate([rest, self.rng.standard_normal((self.NOISE_BLOCK, self.n))]))
+        self.noise_row[0] = 0
 
     def theta(self, th):
         if self.q:
@@ -41,7 +53,11 @@ class Sensors:
 
     def current(self, I):
         if self.sigma:
-            return I + self.sigma * self.rng.standard_normal(self.n)
+            if self.noise_row[0] >= self.noise.shape[0]:
+                self.refill()
+            k = int(self.noise_row[0])
+            self.noise_row[0] = k + 1
+            return I + self.sigma * self.noise[k]
         return I.copy()
 
 
