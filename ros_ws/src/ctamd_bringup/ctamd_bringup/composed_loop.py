@@ -113,16 +113,21 @@ class ComposedLoop:
         self.n_smp = np.zeros(1, np.int64)
         self.compiled_steps = 0
         self.python_steps = 0
+        self._last_m = None
 
     # -- when the compiled loop may run ---------------------------------------------------
     def usable(self) -> bool:
         sim, k = self.sim, self.core.compiled
-        return (_run is not None and k is not None and k.usable() and sim.backend == 'numba' and not sim.drive.pwm
-                and not sim.gas_enabled and not sim.faults.codes().any())
+        return (_run is not None and k is not None and sim.backend == 'numba' and not sim.drive.pwm
+                and not sim.gas_enabled and not sim._codes.any() and k.usable())
 
     def _sync_in(self):
         """The sim's state into the loop's arrays (the Measurement's arrays are not touched)."""
         sim, m = self.sim, self.sim.measurement
+        cr = sim.crank
+        if m is self._last_m and sim.step_index == self.si[0]:     # nothing stepped the sim since
+            self.crank[2:] = cr.speed_command_rpm, cr.rate_limit
+            return
         self.m_th[:], self.m_om[:], self.m_cur[:], self.m_lift[:] = m.theta_m, m.omega_m, m.current, m.lift
         self.m_seat[:], self.m_stop[:] = m.seated, m.at_stop
         self.applied[:] = m.voltage
@@ -131,11 +136,7 @@ class ComposedLoop:
         sim.last_landing_velocity = sim.last_landing_velocity.copy()
         sim.landing_count = sim.landing_count.copy()
         self.si[0] = sim.step_index
-        cr = sim.crank
         self.crank[:] = cr.speed_rpm, cr.angle_total_deg, cr.speed_command_rpm, cr.rate_limit
-        se = sim.sensors
-        if se.sigma and se.noise_row[0] >= se.noise.shape[0]:
-            se.refill()
 
     def _sim_args(self):
         sim, st, pl, dr, se = self.sim, self.sim.stepper, self.sim.plant, self.sim.drive, self.sim.sensors
@@ -184,7 +185,7 @@ class ComposedLoop:
                         self.m_lift.copy(), self.applied.copy(), self.m_seat.copy(), self.m_stop.copy(), sim._codes,
                         sim.last_landing_velocity.copy(), sim.landing_count.copy(), cr.angle_deg, cr.speed_rpm,
                         cr.speed_command_rpm, cr.cycle)
-        sim._measurement = sim._prev = m
+        sim._measurement = sim._prev = self._last_m = m
         core = self.core
         k = core.compiled
         k.drain()
@@ -214,6 +215,9 @@ class ComposedLoop:
             k.to_kernel()
             self._sync_in()
             k._i_m = self.m_cur
+            se = sim.sensors
+            while se.sigma and se.noise.shape[0] - se.noise_row[0] < min(n_steps - done, 16 * se.NOISE_BLOCK):
+                se.refill()
             m_step = sim.step_index
             steps, why = _run(n_steps - done, stop_on_events, k.C, k.K, k.P, k.state_args(),
                               core.throttle.next_due, self._sim_args(), self.si, self.crank, self.m_th, self.m_cur,

@@ -113,12 +113,13 @@ def _build(fingerprint):
             if not ob_init[i]:
                 ob_th[i], ob_om[i], ob_d[i], ob_i[i] = th_m[i], 0.0, 0.0, i_m[i]
                 ob_init[i] = True
-            th_p, om_p, _ = predict(ob_th[i], ob_om[i], ob_d[i], ob_i[i], v_app, dt, P, None)
-            e = th_m[i] - th_p
-            ob_th[i] = th_p + C[C_L0] * e
-            ob_om[i] = om_p + C[C_L1] * e
-            if C[C_DIST] != 0.0:
-                ob_d[i] = ob_d[i] + C[C_L2] * e
+            if not (seated[i] or at_stop[i]):     # (a latched valve's estimate is pinned below)
+                th_p, om_p, _ = predict(ob_th[i], ob_om[i], ob_d[i], ob_i[i], v_app, dt, P, None)
+                e = th_m[i] - th_p
+                ob_th[i] = th_p + C[C_L0] * e
+                ob_om[i] = om_p + C[C_L1] * e
+                if C[C_DIST] != 0.0:
+                    ob_d[i] = ob_d[i] + C[C_L2] * e
             if C[C_ALPHA] < 1.0:
                 ob_i[i] = ob_i[i] + C[C_ALPHA] * (i_m[i] - ob_i[i])
             else:
@@ -154,7 +155,7 @@ def _build(fingerprint):
                 log[k, 5] = r_tsecond[i] - r_tfirst[i]
                 log[k, 6], log[k, 7], log[k, 8], log[k, 9], log[k, 10] = (r_ohmic[i], r_supply[i], r_max_err[i],
                                                                            r_sq_err[i], r_n_err[i])
-                log[k, 11] = slot[i]
+                log[k, 11] = 1.0 if opening[i] else 0.0
                 n_log[0] = k + 1
                 phase[i] = IDLE
                 slot[i] = -1

@@ -246,7 +246,7 @@ class CompiledStep:
         info = rec.info[i] or {}
         m = EventMetrics(
             valve_index=i, valve_name=rec.names[i], valve_kind=rec.kinds[i],
-            direction='open' if rec.metrics.opening[i] else 'close',
+            direction='open' if row[11] != 0.0 else 'close',
             method=info.get('method', ''), plan_speed_rpm=float(info.get('plan_speed_rpm', np.nan)),
             engine_cycle=int(info.get('engine_cycle', 0)),
             engine_speed_rpm=float(info.get('engine_speed_rpm', np.nan)),

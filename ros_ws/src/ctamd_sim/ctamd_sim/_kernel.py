@@ -232,27 +232,35 @@ def _build(fingerprint):
         n = th.shape[0]
         R = P[eq.P_R]
         c_i, c_q, c_w = lat_c[0], lat_c[1], lat_c[2]
+        # latched valves the contact holds at their present current and at 0 A (module doc): the net
+        # torque there is affine in I and θ stays, so this holds while the current decays at 0 V
+        hold = np.empty(n, dtype=np.bool_)
+        for i in range(n):
+            lat = latched[i]
+            hold[i] = False
+            if lat != 0 and cond[i] == 1.0 and gas_t0[i] == -math.inf and om[i] == 0.0 and not stuck[i]:
+                k_f, t_c = eq.torque_maps(th[i], P)
+                hold[i] = (t_c + k_f * I[i]) * lat >= 0.0 and t_c * lat >= 0.0
         for j in range(j0, nsub):
             t = t0 + j * h
             trip = False
             for i in range(n):
                 Vi = V[j, i]
+                if hold[i]:
+                    if Vi == 0.0:
+                        I0 = I[i]
+                        q = c_q * I0
+                        I[i] = c_i * I0
+                        e_ohmic[i] += R * (c_w * I0 * I0)
+                        e_bus[i] += cb[j, i] * q
+                        e_clamp[i] += cc[j, i] * q
+                        continue
+                    hold[i] = False
                 sg = sig[i]
                 cd = cond[i]
                 g0 = gas_t0[i]
                 th0, om0, I0 = th[i], om[i], I[i]
                 lat = latched[i]
-                if lat != 0 and Vi == 0.0 and cd == 1.0 and g0 == -math.inf and om0 == 0.0 and not stuck[i]:
-                    # held at the contact at I0 and at 0 A: held while the current decays (module doc)
-                    k_f, t_c = eq.torque_maps(th0, P)
-                    if (t_c + k_f * I0) * lat >= 0.0 and t_c * lat >= 0.0:
-                        In = c_i * I0
-                        q = c_q * I0
-                        I[i] = In
-                        e_ohmic[i] += R * (c_w * I0 * I0)
-                        e_bus[i] += cb[j, i] * q
-                        e_clamp[i] += cc[j, i] * q
-                        continue
                 a1, d1 = eq.rhs(th0, om0, I0, Vi, t, g0, sg, cd, None, P, None)
                 thn, omn, In, q, w = eq.rk4_substep(th0, om0, I0, Vi, t, h, free[i], sg, cd, g0, P, None, a1, d1)
                 e = thn < seat or thn > stop
