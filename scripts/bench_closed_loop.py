@@ -92,7 +92,6 @@ def composed(rpm, plans, steps, stop):
 
 def plant_only(rpm, plans, steps):
     """CPU s of the plant kernel alone over the run's voltages (replayed in a compiled loop)."""
-    from ctamd_bringup import composed_loop as cl
     from ctamd_model.jit import njit
     from ctamd_sim import _kernel as sk
     sim, core = _make(rpm, plans)
@@ -103,18 +102,18 @@ def plant_only(rpm, plans, steps):
         m = sim.step(vs[k])
         core.pop_events()
     sim.reset()
-    loop = cl.ComposedLoop(core, sim)
-    loop._sync_in()
     replay = _replay(njit, sk.sim_step)
-    args = loop._sim_args()
-    replay(vs[:1].copy(), args, loop.n_ilog, loop.n_rlog)     # compile
+    sim.compiled_begin()
+    fs = sim._fast
+    replay(vs[:1].copy(), sim.compiled_args(), fs.n_ilog, fs.n_rlog)     # compile
     sim.reset()
-    loop._sync_in()
+    sim.compiled_begin()
+    fs = sim._fast
     se = sim.sensors
     se.noise = se.rng.standard_normal((steps + 1, sim.n_valves))    # (no refill inside the replay)
-    args = loop._sim_args()
+    args = sim.compiled_args()
     c0 = time.process_time()
-    replay(vs, args, loop.n_ilog, loop.n_rlog)
+    replay(vs, args, fs.n_ilog, fs.n_rlog)
     return time.process_time() - c0
 
 

@@ -22,6 +22,13 @@ shipped defaults).  The integrator backend (``backend``) is a
 
 Determinism: the same config and the same voltage sequence give bit-identical
 results (the sensor noise comes from a seeded Generator that reset() restarts).
+
+With the numba backend a step without faults, gas force or PWM runs as one
+compiled call (:func:`ctamd_sim._kernel.sim_step`: drive, sub-steps with their
+events, crank, landings, sensors); ctamd_bringup's composed loop runs the same
+kernel many steps at a time (``compiled_args``, ``compiled_measurement``).
+Everything else takes the stepper and the Python bookkeeping below, which stay
+the reference.
 """
 from __future__ import annotations
 
@@ -43,6 +50,7 @@ from .drive import Drive
 from .effects import GasTiming, Sensors
 from .faults import FAULT_CODES, FAULT_NAMES, FAULT_OPEN_CIRCUIT, FAULT_STUCK, FaultState
 from .faults import FAULT_OVERCURRENT_TRIP, FAULT_SENSOR_DROPOUT
+from . import _kernel
 from .plant import SEAT, Plant
 from .stepper import make_stepper
 from .valves import ValveLayout
@@ -197,6 +205,7 @@ class EngineSim:
         self.counters = {'clamped_commands': 0, 'overcurrent_trips': 0}
         self._prev = None
         self._measurement = self._measure()
+        self._fast = _FastStep(self) if self.stepper.name == 'numba' else None
         return self._measurement
 
     # -- properties --------------------------------------------------------------
@@ -293,6 +302,18 @@ class EngineSim:
         apply (counted in ``counters['clamped_commands']``).  Returns the
         Measurement of step k+1 (also ``self.measurement``).
         """
+        fs = self._fast
+        if fs is not None and fs.usable():
+            v = np.ascontiguousarray(voltage, dtype=np.float64)
+            if v.shape != (self.n_valves,):
+                raise ValueError(f'voltage must have shape ({self.n_valves},), got {v.shape}')
+            fs.begin()
+            st = _kernel.sim_step(v, *fs.args())
+            if st == _kernel.SIM_NOISE:
+                self.sensors.refill()
+                st = _kernel.sim_step(v, *fs.args())
+            if st == _kernel.SIM_DONE:
+                return fs.end()
         plant, f = self.plant, self.faults
         t0 = self.step_index * self.dt
         if self.gas_enabled:
@@ -328,6 +349,19 @@ class EngineSim:
         self.drive.trip(new, self.plant.I)
         self._codes = f.codes()
         return True
+
+    def compiled_args(self):
+        """The arguments of _kernel.sim_step after the voltage (None: this sim steps in Python only),
+        after ``compiled_begin()``; ``compiled_measurement()`` turns the kernel's state back into the
+        sim's (for ctamd_bringup's composed loop)."""
+        fs = self._fast
+        return fs.args() if fs is not None and fs.usable() else None
+
+    def compiled_begin(self):
+        self._fast.begin()
+
+    def compiled_measurement(self) -> Measurement:
+        return self._fast.end()
 
     def run(self, voltages) -> list:
         """Step through a (steps, n_valves) voltage array; returns the Measurements."""
@@ -371,4 +405,95 @@ class EngineSim:
                         seated, at_stop, self._codes, self.last_landing_velocity,
                         self.landing_count, cr.angle_deg, cr.speed_rpm, cr.speed_command_rpm, cr.cycle)
         self._prev = m
+        return m
+
+
+class _FastStep:
+    """EngineSim's compiled step: the kernel's buffers and the sync with the sim's Python state."""
+
+    def __init__(self, sim: EngineSim):
+        self.sim = sim
+        n = sim.n_valves
+        st = sim.stepper
+        self.m_th, self.m_om, self.m_cur, self.m_lift = (np.zeros(n) for _ in range(4))
+        self.m_seat, self.m_stop = np.zeros(n, bool), np.zeros(n, bool)
+        self.applied = np.zeros(n)
+        self.si = np.zeros(1, np.int64)
+        self.crank = np.zeros(4)
+        self.counters = np.zeros(1, np.int64)
+        cap = st.imp.shape[0] + 256 * n
+        self.ilog, self.n_ilog = np.zeros((cap, 6)), np.zeros(1, np.int64)
+        self.rlog, self.n_rlog = np.zeros((cap, 3)), np.zeros(1, np.int64)
+        self.backup = np.zeros((8, n))
+        self._last_m = None
+
+    def usable(self) -> bool:
+        sim = self.sim
+        return not sim.drive.pwm and not sim.gas_enabled and not sim._codes.any()
+
+    def begin(self):
+        """The sim's state into the kernel's arrays (unless the kernel's own last step left it)."""
+        sim, m, cr = self.sim, self.sim._measurement, self.sim.crank
+        if m is self._last_m and sim.step_index == self.si[0]:
+            self.crank[2:] = cr.speed_command_rpm, cr.rate_limit
+            return
+        self.m_th[:], self.m_om[:], self.m_cur[:], self.m_lift[:] = m.theta_m, m.omega_m, m.current, m.lift
+        self.m_seat[:], self.m_stop[:] = m.seated, m.at_stop
+        self.applied[:] = m.voltage
+        # copy on write, as _log_impacts: earlier Measurements keep their own snapshot
+        sim.last_landing_velocity = sim.last_landing_velocity.copy()
+        sim.landing_count = sim.landing_count.copy()
+        self.si[0] = sim.step_index
+        self.crank[:] = cr.speed_rpm, cr.angle_total_deg, cr.speed_command_rpm, cr.rate_limit
+
+    def args(self):
+        sim, st, pl, dr, se = self.sim, self.sim.stepper, self.sim.plant, self.sim.drive, self.sim.sensors
+        n = sim.n_valves
+        if st._rows is None:
+            st._rows = (np.empty((st.nsub, n)), np.empty((st.nsub, n)), np.empty((st.nsub, n)), np.empty(n))
+        V2, cb2, cc2, sig_a = st._rows
+        f = sim.faults
+        oc = f.open_circuit
+        cond = st._ones if not oc.any() else (~oc).astype(float)
+        return (dr.s, f.tripped, oc, dr.sign, dr.lo, dr.hi, dr.single, dr.unipolar, dr.vbus, dr.vclamp,
+                dr.OVER_RANGE_TOL * dr.vbus, V2, cb2, cc2, sig_a, cond, pl.gas_t0, pl.free, pl.latched, pl.stuck,
+                dr.current_limit, pl.P, pl.th_seat, pl.th_stop, st.lat_c, pl.gas_armed, pl.gasA, pl.e, pl.latch_omega,
+                pl.th, pl.om, pl.I, pl.e_ohmic, pl.e_bus, pl.e_clamp, st.imp, st.n_imp, st.rel, st.n_rel, st.nsub,
+                sim.dt, self.crank, self.si, pl.p.r, sim._armed_seat, sim._armed_stop, sim.last_landing_velocity,
+                sim.landing_count, self.ilog, self.n_ilog, self.rlog, self.n_rlog, se.q,
+                sim.config['contact.bounce_band'], se.measure_velocity, se.sigma, se.noise, se.noise_row,
+                self.m_th, self.m_om, self.m_cur, self.m_lift, self.m_seat, self.m_stop, self.applied, self.counters,
+                self.backup)
+
+    def end(self) -> Measurement:
+        """The kernel's steps into the sim: step, crank, counters, impact log, a fresh Measurement."""
+        sim = self.sim
+        sim.step_index = int(self.si[0])
+        cr = sim.crank
+        cr.speed_rpm, cr.angle_total_deg = float(self.crank[0]), float(self.crank[1])
+        if self.counters[0]:
+            sim.counters['clamped_commands'] += int(self.counters[0])
+            self.counters[0] = 0
+        ni = int(self.n_ilog[0])
+        if ni:
+            names = sim.layout.names
+            for t, k, i, side, vel, landing in self.ilog[:ni].tolist():
+                i = int(i)
+                sim.impacts.append(ImpactEvent(t, int(k), i, names[i], 'seat' if side == SEAT else 'stop', vel,
+                                               bool(landing)))
+            sim.impact_total += ni
+            self.n_ilog[0] = 0
+        nr = int(self.n_rlog[0])
+        pl = sim.plant
+        if nr:
+            pl.releases.extend((t, int(i), int(side)) for t, i, side in self.rlog[:nr].tolist())
+            self.n_rlog[0] = 0
+        if ni or nr:
+            pl.any_latched = bool((pl.latched != 0).any())
+        sim._applied = self.applied.copy()
+        m = Measurement(sim.step_index, sim.time, self.m_th.copy(), self.m_om.copy(), self.m_cur.copy(),
+                        self.m_lift.copy(), self.applied.copy(), self.m_seat.copy(), self.m_stop.copy(), sim._codes,
+                        sim.last_landing_velocity.copy(), sim.landing_count.copy(), cr.angle_deg, cr.speed_rpm,
+                        cr.speed_command_rpm, cr.cycle)
+        sim._measurement = sim._prev = self._last_m = m
         return m
