@@ -415,9 +415,12 @@ def served_table(svc, lo, hi, budget, step=250.0, offset=62.5, direction='open')
     loss (what the node answers at once: a node, or the in-between plan before its polish), the
     reference's (the collocation optimum of that exact problem, solved here if not cached), the loss
     of Nelder–Mead at that exact speed (a map node's own entry; off the nodes a Nelder–Mead of
-    ``budget`` warm-started from the served shape) and the gaps to the reference."""
+    ``budget`` warm-started from the served shape), the gaps to the reference, and where the answer
+    was provisional (in-between) the plan the node serves once its polish is done (the map's own
+    polish, map.polish_evaluations) - what a driver asking again ends up with."""
     n = int(round((hi - lo) / step))
     speeds = [lo + k * step for k in range(n + 1)] + [lo + k * step + offset for k in range(n)]
+    svc.map.cancel = None            # the build's scheduler is shut down: the polishes here run inline
     rows = []
     for rpm in sorted(speeds):
         job = svc.resolve(PlanRequest(rpm, 'intake', direction))
@@ -441,8 +444,13 @@ def served_table(svc, lo, hi, budget, step=250.0, offset=62.5, direction='open')
             if x0 is None:
                 x0 = svc.map.node(job.problem, svc.map.bracket(rpm)[1]).x
             nm, _ = exact_loss(svc, job, x0, budget)
+        polished = loss
+        if served.solved.note and served.solved.plan.extra.get('x') is not None:
+            p = svc.map.polish(job, served.solved.plan.extra['x'], publish=False)
+            if p is not None:
+                polished = min(loss, svc.serve(job, p).metrics['ohmic_loss'])
         rows.append({**row, 'served': loss, 'reference': ref, 'nelder_mead': nm, 'gap': loss / ref - 1.0,
-                     'nm_gap': nm / ref - 1.0, 'provisional': served.provisional,
+                     'nm_gap': nm / ref - 1.0, 'polished': polished, 'polished_gap': polished / ref - 1.0,
                      'note': note.split(' (')[0].split(';')[0]})
     return rows
 
@@ -450,16 +458,20 @@ def served_table(svc, lo, hi, budget, step=250.0, offset=62.5, direction='open')
 def print_served_table(rows):
     print('\nserved plan vs the reference (collocation optimum) and Nelder–Mead at that exact speed '
           '(intake opening; * = a map node):')
-    print(f'{"rpm":>8}  {"served mJ":>10} {"ref mJ":>10} {"NM mJ":>10} {"served/ref":>10} {"NM/ref":>8}  served as')
+    print('(served: the answer at once; polished: the answer once its polish is done, where it was provisional)')
+    print(f'{"rpm":>8}  {"served mJ":>10} {"ref mJ":>10} {"NM mJ":>10} {"served/ref":>10} {"NM/ref":>8} '
+          f'{"polished/ref":>12}  served as')
     for r in rows:
         print(f'{r["rpm"]:8.1f}{"*" if r["node"] else " "} {1e3 * r["served"]:10.4f} '
               f'{1e3 * r.get("reference", math.nan):10.4f} {1e3 * r.get("nelder_mead", math.nan):10.4f} '
-              f'{1 + r.get("gap", math.nan):10.4f} {1 + r.get("nm_gap", math.nan):8.4f}  {r["note"]}')
+              f'{1 + r.get("gap", math.nan):10.4f} {1 + r.get("nm_gap", math.nan):8.4f} '
+              f'{1 + r.get("polished_gap", math.nan):12.4f}  {r["note"]}')
     for label, sel in (('at the 27 speeds', lambda r: r['rpm'] % 250 == 0), ('off the nodes', lambda r: not r['node'])):
-        g = [r['gap'] for r in rows if sel(r) and math.isfinite(r.get('gap', math.nan))]
-        if g:
-            print(f'{label}: served/ref worst {1 + max(g):.4f}, median {1 + statistics.median(g):.4f}, '
-                  f'{sum(x > 0.01 for x in g)}/{len(g)} above 1.01')
+        for what, key in (('served', 'gap'), ('polished', 'polished_gap')):
+            g = [r[key] for r in rows if sel(r) and math.isfinite(r.get(key, math.nan))]
+            if g:
+                print(f'{label}: {what}/ref worst {1 + max(g):.4f}, median {1 + statistics.median(g):.4f}, '
+                      f'{sum(x > 0.01 for x in g)}/{len(g)} above 1.01')
     g = [r['nm_gap'] for r in rows if r['node'] and math.isfinite(r.get('nm_gap', math.nan))]
     if g:
         print(f'NM at the map nodes: NM/ref worst {1 + max(g):.4f}, {sum(x > 0.005 for x in g)}/{len(g)} above 1.005')
