@@ -18,6 +18,11 @@
   in-between plan at once, marked provisional (its polish queued in the
   scheduler's pool, the Nelder–Mead itself in ``polish_processes`` worker
   processes); a finished polish is published on the latched topic.
+* Garbage collection: the objects made at start-up and by the presolve (the
+  cache, the map's plans) are moved out of the collector's generations
+  (``gc.freeze``) once made: a full collection walks every tracked object, and
+  with them it stalled answers (a cached answer's p99 through the node 12-16 ms,
+  2.9 ms frozen, measured once at load 9-12).
 * Publishing is off the answer's path: a served plan goes to a publisher
   thread, so the response is sent without waiting for the second message.
 * Publish de-duplication: each served plan is published on its (valve kind,
@@ -25,6 +30,7 @@
 """
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import queue
 import threading
@@ -211,6 +217,7 @@ class PlannerFrontEnd:
     def start(self):
         """Start the publisher, the polish processes and the presolve thread (if enabled and there is a
         map or a grid)."""
+        gc.freeze()                  # the service, its cache and an installed map: long-lived, never garbage
         self._publisher = threading.Thread(target=self._publishing, name='planner-publish', daemon=True)
         self._publisher.start()
         if self.processes is not None:
@@ -253,6 +260,7 @@ class PlannerFrontEnd:
             self._run_chains(refine, n, count, self._refine_now)
         if self.sched.cancel.is_set():
             return
+        gc.freeze()                  # the map's plans and entries: long-lived (see the module docstring)
         log.info(f'presolve done: {count["ok"]}/{n} plans in {time.monotonic() - t0:.1f} s')
 
     def _run_chains(self, chains, n, count, run):
