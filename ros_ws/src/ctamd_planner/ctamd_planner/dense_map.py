@@ -315,7 +315,8 @@ class DenseMap:
         # weight towards the faster node's shape, in steps growing from 1/64 of the way, until the
         # plan passes (the loss grows with the lean: the least that passes is the one to serve).
         # Neighbouring speeds need about the same lean: start at the one that passed last in this
-        # interval, going down while the next smaller passes too, else up (~2 tries, not ~5).
+        # interval, going down while the next smaller passes too, else up (~2 tries, not ~5); where
+        # none passed last time, only the largest lean is tried before the nearer node.
         def attempt(k):
             f = self.LEAN[k]
             wk = w + (1.0 - w) * f
@@ -324,6 +325,8 @@ class DenseMap:
 
         mk = (prob.replace(rpm=1.0), lo, hi)
         k0 = self._lean.get(mk, 0)
+        none_before = k0 < 0
+        k0 = len(self.LEAN) - 1 if none_before else k0
         best = None
         s, x = attempt(k0)
         if s is not None:
@@ -339,16 +342,16 @@ class DenseMap:
                 if s is not None:
                     best = (k, s, x)
                     break
-            if best is None:
+            if best is None and not none_before:
                 for k in range(k0 - 1, -1, -1):    # (the lean that passed last was needed nearer the upper node)
                     s, x = attempt(k)
                     if s is not None:
                         best = (k, s, x)
                         break
+        if len(self._lean) > self.MEMO:
+            self._lean.clear()
+        self._lean[mk] = best[0] if best is not None else -1
         if best is not None:
-            if len(self._lean) > self.MEMO:
-                self._lean.clear()
-            self._lean[mk] = best[0]
             self.stats['interpolated'] += 1
             return best[1], best[2]
         near = e_lo if prob.rpm - lo < hi - prob.rpm else e_hi
