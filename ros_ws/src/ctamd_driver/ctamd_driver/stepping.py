@@ -262,11 +262,12 @@ class CompiledStep:
         rec.info[i] = None
         c.plan[i] = None
         c.events.append(m)
-        if not m.within_limits:
+        ok = m.within_limits
+        if not ok:
             c._throttled('outside the limits', t, f'{m.valve_name} {m.direction}: outside the limits (5-95 '
                          f'{m.t_5_95 * 1e3:.3f} ms, landing {m.landing_velocity:.3f} m/s) {m.note}', m.valve_name)
         c.counters['events'] += 1
-        c.counters['events_within_limits'] += int(m.within_limits)
+        c.counters['events_within_limits'] += int(ok)
 
     def state(self, step, t, seated, at_stop) -> dict:
         """DriverCore.state (the controller_state() fields) of the kernel's last step (copies)."""
