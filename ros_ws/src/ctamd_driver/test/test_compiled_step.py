@@ -11,11 +11,11 @@ from ctamd_driver.driver_core import DriverConfig, DriverCore
 pytestmark = pytest.mark.skipif(not compiled.available(), reason='numba not installed')
 
 
-def closed_loop(plans, use_kernel, steps, sim_cfg=None, at=None):
+def closed_loop(plans, use_kernel, steps, sim_cfg=None, at=None, suite=None):
     """(voltages, events, core) of a 16-valve loop; ``at``: {step: fn(sim, core)} run before that step."""
     from ctamd_sim.engine_sim import EngineSim
     cfg = {'sensors.encoder_bits': 14, 'sensors.current_noise': 0.1, 'sensors.measure_velocity': False}
-    sim = EngineSim(dict(cfg, **(sim_cfg or {})))
+    sim = EngineSim(dict(cfg, **(sim_cfg or {})), suite)
     core = DriverCore(sim.valve_names, sim.suite, DriverConfig())
     if not use_kernel:
         core.compiled = None
@@ -80,3 +80,22 @@ def test_a_ramp_a_mismatched_plant_and_a_fault_match_too(plans_6000):
     k = got[2].compiled
     assert 0 < k.steps < steps - 1 and got[2].counters['faults'] + sum(got[2].supervisor.trip_counts.values()) > 0
     assert any(not e.completed for e in got[1])
+
+
+def test_a_one_sign_drive_matches_too(plan_cache):
+    """The single low-side switch: one current sign, the clamp's share of the supply energy."""
+    pytest.importorskip('ctamd_planner.optimiser')
+    from ctamd_model import DriveParams, SuiteParams
+    from conftest import solve_plan
+    suite = SuiteParams(drive=DriveParams(topology='single_switch'))
+    plans = []
+    for d in ('open', 'close'):
+        for kind in ('intake', 'exhaust'):
+            p = solve_plan(suite, 6000.0, d, 'intake', cache_dir=plan_cache)
+            p.valve_kind = kind
+            plans.append(p)
+    cfg = {'drive.topology': 'single_switch'}
+    ref = closed_loop(plans, False, 500, cfg, suite=suite)
+    got = closed_loop(plans, True, 500, cfg, suite=suite)
+    assert_same(ref, got)
+    assert got[2].compiled.steps == 499
