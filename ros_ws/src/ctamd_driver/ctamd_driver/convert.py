@@ -76,6 +76,30 @@ def command(step: int, names, voltage, header=None) -> ActuatorCommand:
     return cmd
 
 
+class Commands:
+    """The one preallocated ActuatorCommand the lock-step answers are written into.
+
+    Its voltage is an ``array.array`` refilled in place through a numpy view
+    (publishing reads its buffer); the last
+    answer stays in it for a re-send until the next answer overwrites it.
+    """
+
+    def __init__(self, names):
+        self.msg = ActuatorCommand()
+        self.msg.valve_names = list(names)
+        self.msg.voltage = array.array('d', bytes(8 * len(names)))
+        self._v = np.frombuffer(self.msg.voltage, dtype=np.float64)     # the array the message holds (a copy)
+
+    def answer(self, step: int, header, voltage) -> ActuatorCommand:
+        """The command answering state ``step`` (its header's stamp and frame copied)."""
+        cmd = self.msg
+        cmd.header.stamp = header.stamp
+        cmd.header.frame_id = header.frame_id
+        cmd.step = step
+        self._v[:] = voltage
+        return cmd
+
+
 def controller_state(s: dict, header_stamp, step: int, names) -> ControllerState:
     """DriverCore.controller_state() -> ControllerState."""
     cs = ControllerState()

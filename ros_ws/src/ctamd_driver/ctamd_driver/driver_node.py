@@ -11,7 +11,11 @@ Client      planner/plan_trajectory (PlanTrajectory; relative, so /planner/plan_
             plan stored from the next plan tick, so a big answer never holds the lock-step callback
 
 Wall-clock (steady) timers run the planner requests, the stale-state watchdog and the diagnostics,
-so they keep running when simulated time stops.  Parameters: ctamd_driver.parameters.SCHEMA.
+so they keep running when simulated time stops.  Lock-step works from the step index and stamp of each
+ActuatorState (the driver's time), never from /clock: the sim publishes /clock decimated (1 kHz), which
+under ``use_sim_time`` only stamps /diagnostics.  engine/state and actuator/state are ``run_node``'s hot
+subscriptions (ctamd_runtime.run.HotLane: taken without the executor, engine/state of a step first), and
+the answer is one preallocated ActuatorCommand refilled in place (convert.Commands).  Parameters: ctamd_driver.parameters.SCHEMA.
 """
 from __future__ import annotations
 
@@ -68,8 +72,8 @@ class DriverNode(Node):
         self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
-        self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
+        self.sub_state = self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
+        self.sub_engine = self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -89,6 +93,7 @@ class DriverNode(Node):
 
     def _make_core(self, names):
         self.core = DriverCore(names, self.suite, self.cfg)
+        self.commands = convert.Commands(names)
         self.plans.attach(self.core)
 
     def _drain_log(self):
@@ -129,7 +134,7 @@ class DriverNode(Node):
         self.pub_cmd.publish(cmd)
 
     def _answer(self, state_msg, v):
-        self._send(cmd := convert.command(state_msg.step, self.lockstep.valve_names, v, state_msg.header))
+        self._send(cmd := self.commands.answer(state_msg.step, state_msg.header, v))
         self.lockstep.answered(cmd)
 
     def _publish_event(self, e):
@@ -225,7 +230,7 @@ def _final_counters(node: DriverNode):
 
 def main(args=None):
     return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_stop=_on_stop,
-                    on_exit=_final_counters)
+                    on_exit=_final_counters, hot=lambda node: [node.sub_engine, node.sub_state])
 
 
 if __name__ == '__main__':

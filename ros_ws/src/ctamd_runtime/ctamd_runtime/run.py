@@ -19,6 +19,18 @@ waits for the section's end.  Once a signal-stopped ``run_node`` has cleaned
 up, SIGINT and SIGTERM are ignored, so a follow-up landing in the
 interpreter's teardown (DDS destructors) cannot turn exit 0 into -2 or -15.
 
+Hot subscriptions (``run_node(..., hot=...)``): the lock-step topics arrive
+at the step rate, and one pass of rclpy's executor costs more Python than the
+message's own work (it rebuilds its wait set from every subscription, timer,
+service and event of the node on each ``spin_once``).  A :class:`HotLane`
+waits on a wait set of those subscriptions only and takes and handles their
+messages directly, in the order given (``engine/state`` before
+``actuator/state``: a step's pair is handled in publication order); the
+executor gets its turn at least every :data:`EXECUTOR_TURN_S` of wall time
+for the timers, services and the other subscriptions, and whenever no hot
+message comes for :data:`HOT_WAIT_S`.  The hot subscriptions stay in the
+executor too, so a message the lane has not taken yet is handled either way.
+
 Exit codes: 0 after a signal or when the node says it is finished, 2 for a
 configuration error (a one-line message, no traceback), 1 for a real crash
 while the node is built or cleaned up (the traceback is printed).
@@ -52,7 +64,9 @@ from typing import Callable
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor, TimeoutException)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -72,6 +86,9 @@ ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
+HOT_WAIT_S = 0.005     # a hot lane waits this long for its next message, then the executor waits (SLICE_S)
+EXECUTOR_TURN_S = 0.01  # while hot messages flow, the executor's timers and services run at least this often
+EXECUTOR_TURN_CALLBACKS = 16    # callbacks the executor may run per turn (the rest in the next turn)
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)
 _ROS_TYPE = {'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE,
@@ -262,8 +279,72 @@ def _cleanup(steps):
         raise first
 
 
+class HotLane:
+    """Hot subscriptions taken and handled without the executor (see the module's docstring)."""
+
+    def __init__(self, node, subscriptions):
+        subs = list(subscriptions)
+        if not subs:
+            raise ValueError('a HotLane needs at least one subscription')
+        self._subs = [(s.handle, s.msg_type, s.raw, s.callback) for s in subs]
+        self._handles = [s.handle for s in subs]
+        self._wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, node.context.handle)
+
+    def take(self) -> int:
+        """Handle every message waiting, one per subscription per pass in their order; returns how many."""
+        n, again = 0, True
+        while again:
+            again = False
+            for handle, msg_type, raw, callback in self._subs:
+                got = handle.take_message(msg_type, raw)
+                if got is not None:
+                    n += 1
+                    again = True
+                    callback(got[0])
+        return n
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for a message on any hot subscription; True if one is ready."""
+        ws = self._wait_set
+        ws.clear_entities()
+        for h in self._handles:
+            ws.add_subscription(h)
+        ws.wait(int(timeout_s * 1e9))        # releases the GIL: worker threads run meanwhile
+        return bool(ws.get_ready_entities('subscription'))
+
+
+def executor_turn(executor: Executor, max_callbacks: int = EXECUTOR_TURN_CALLBACKS):
+    """Run what is ready in ``executor`` now (at most ``max_callbacks`` callbacks), without waiting."""
+    for _ in range(max_callbacks):
+        try:
+            handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=0)
+        except (TimeoutException, ShutdownException, ConditionReachedException):
+            return
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+
+
+def _spin_hot(executor: Executor, lane: HotLane, stop: 'StopFlag'):
+    """One round: hot messages for up to EXECUTOR_TURN_S, then the executor's turn."""
+    t_end = time.monotonic() + EXECUTOR_TURN_S
+    flowing = False
+    while not stop.is_set():
+        if lane.take():
+            flowing = True
+            if time.monotonic() >= t_end:
+                break
+        elif time.monotonic() >= t_end or not lane.wait(HOT_WAIT_S):
+            break
+    if flowing:
+        executor_turn(executor)
+    else:                   # quiet: wait in the executor (a hot message wakes it too)
+        executor.spin_once(timeout_sec=SLICE_S)
+
+
 def run_node(make_node: Callable[[], object], *, name: str, args=None,
              make_executor: Callable[[object], Executor] | None = None,
+             hot: Callable[[object], list] | None = None,
              config_errors: tuple[type[BaseException], ...] = (),
              finished: Callable[[object], bool] | None = None,
              on_stop: Callable[[object], None] | None = None,
@@ -271,6 +352,7 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     """Build the node, spin it until a signal (or ``finished(node)``), clean up; return the exit code.
 
     ``make_executor(node)`` gives the executor (default single-threaded);
+    ``hot(node)`` the subscriptions of a :class:`HotLane` (taken in that order);
     ``config_errors`` are the exception types that mean a bad configuration
     while the node is built; ``on_stop(node)`` runs before the executor shuts
     down (cancel background work), ``on_exit(node)`` after it, before the node
@@ -291,9 +373,13 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
             return CONFIG_ERROR
         executor = make_executor(node) if make_executor else SingleThreadedExecutor()
         executor.add_node(node)
+        lane = HotLane(node, hot(node)) if hot is not None else None
         while not stop.is_set() and rclpy.ok() and not (finished and finished(node)):
             try:
-                executor.spin_once(timeout_sec=SLICE_S)
+                if lane is None:
+                    executor.spin_once(timeout_sec=SLICE_S)
+                else:
+                    _spin_hot(executor, lane, stop)
             except ExternalShutdownException:
                 raise
             except Exception as e:      # a callback's exception: the node goes on

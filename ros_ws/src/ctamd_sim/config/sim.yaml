@@ -22,6 +22,8 @@ sim:
     wait_for_subscribers: 1          # lock_step: publish the first state only once actuator/state has this many subscribers (the driver, plus a recorder that must not miss a step) (0 … 64)
     max_speed_rpm: 20000.0           # engine/command speeds above are rejected (the driver's rule) [rpm] (1.0 … 1000000.0)
     parameter_services: true         # offer the ROS parameter services (ros2 param); false takes 6 services out of the executor's wait set, for speed (read from the command line / params file before the node exists)
+    clock:
+      rate_hz: 1000.0                # /clock messages per simulated second: every 1/(rate·dt) steps, a whole number (the control rate or more: every step); the lock-step pair works from step indices [Hz] (0.001 … 1000000000.0)
     control_dt: 0.0                  # control step, the lock-step period (0 = 1/control_rate_hz; set, it wins) [s] (0.0 … 0.01)
     substeps: 4                      # RK4 sub-steps per control step (1 … 256)
     backend: 'auto'                  # integrator backend: numpy (reference), numba (compiled, same algorithm), auto (numba when installed and the torque shapes are sinusoidal) (one of 'auto', 'numpy', 'numba')

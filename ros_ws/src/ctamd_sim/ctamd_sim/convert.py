@@ -1,7 +1,7 @@
 """Messages ↔ sim state: the one place ctamd_sim turns Measurements into ROS messages and back.
 
 ActuatorState, EngineState, /clock and JointState are preallocated and refilled
-each step (the lock-step loop publishes them at the step rate).  Fault names
+in place each step (the lock-step loop publishes them at the step rate).  Fault names
 and diagnostic levels come from the generated message types.
 """
 from __future__ import annotations
@@ -31,28 +31,56 @@ def command_voltage(voltage) -> np.ndarray:
     return np.asarray(voltage, dtype=np.float64)
 
 
+def _buffer(msg, field: str, typecode: str, n: int, dtype) -> np.ndarray:
+    """A numpy view of ``msg.field``, set to an ``array.array`` of n zeros (refilled in place each step).
+
+    The view is of the array the message holds: its setter stores a copy of what it is given."""
+    setattr(msg, field, array.array(typecode, bytes(n * np.dtype(dtype).itemsize)))
+    buf = getattr(msg, field)
+    assert isinstance(buf, array.array) and buf.typecode == typecode, (field, type(buf))
+    return np.frombuffer(buf, dtype=dtype)
+
+
 class StateMessages:
-    """The preallocated messages of one step k: header stamps and /clock are k·dt."""
+    """The preallocated messages of one step k: header stamps and /clock are k·dt.
+
+    Every array field is an ``array.array`` the message keeps (publishing
+    reads its buffer): a step copies the Measurement's arrays into numpy views
+    of them, with no list or new array per field.  The three messages share one stamp, set once per step.
+    """
 
     def __init__(self, valve_names, dt_ns: int, actuator_params):
         self.dt_ns = dt_ns
         self.params = actuator_params          # for the joint_states effort (electrical torque)
-        self._k, self._stamp = None, None
-        self.actuator = ActuatorState()
-        self.actuator.valve_names = list(valve_names)
+        n = len(valve_names)
+        self._k = None
+        self._stamp = Time()
+        self.actuator = st = ActuatorState()
+        st.valve_names = list(valve_names)
+        st.header.stamp = self._stamp
+        self._views = []                       # (Measurement field, view) copied each step
+        for field, code, dtype in (('theta_m', 'd', np.float64), ('omega_m', 'd', np.float64),
+                                   ('current', 'd', np.float64), ('lift', 'd', np.float64),
+                                   ('voltage', 'd', np.float64), ('fault', 'B', np.uint8),
+                                   ('last_impact_velocity', 'd', np.float64), ('impact_count', 'I', np.uint32)):
+            self._views.append((field, _buffer(st, field, code, n, dtype)))
         self.engine = EngineState()
-        self.clock_msg = Clock()
-        self.joints = JointState()
-        self.joints.name = list(valve_names)
+        self.engine.header.stamp = self._stamp
+        self.clock_msg = Clock(clock=self._stamp)
+        self.joints = js = JointState()
+        js.name = list(valve_names)
+        js.header.stamp = self._stamp
+        self._joint_views = [_buffer(js, f, 'd', n, np.float64) for f in ('position', 'velocity', 'effort')]
 
     def _stamp_of(self, k: int) -> Time:
         if k != self._k:
-            self._k, self._stamp = k, stamp(k * self.dt_ns)
+            self._k = k
+            self._stamp.sec, self._stamp.nanosec = divmod(k * self.dt_ns, 1_000_000_000)
         return self._stamp
 
     def engine_state(self, m) -> EngineState:
         es = self.engine
-        es.header.stamp = self._stamp_of(m.step)
+        self._stamp_of(m.step)
         es.step = m.step
         es.speed_rpm = m.speed_rpm
         es.speed_command_rpm = m.speed_command_rpm
@@ -62,31 +90,26 @@ class StateMessages:
 
     def actuator_state(self, m, watchdog_tripped: bool) -> ActuatorState:
         st = self.actuator
-        st.header.stamp = self._stamp_of(m.step)
+        self._stamp_of(m.step)
         st.step = m.step
-        st.theta_m = m.theta_m.tolist()
-        st.omega_m = m.omega_m.tolist()
-        st.current = m.current.tolist()
-        st.lift = m.lift.tolist()
-        st.voltage = m.voltage.tolist()
-        st.seated = m.seated.tolist()
+        for field, view in self._views:
+            view[:] = getattr(m, field)
+        st.seated = m.seated.tolist()           # bool[]: rclpy takes a sequence of bools only
         st.at_stop = m.at_stop.tolist()
-        st.fault = m.fault.tobytes()
-        st.last_impact_velocity = m.last_impact_velocity.tolist()
-        st.impact_count = m.impact_count.tolist()
         st.watchdog_tripped = watchdog_tripped
         return st
 
     def clock(self, k: int) -> Clock:
-        self.clock_msg.clock = self._stamp_of(k)
+        self._stamp_of(k)
         return self.clock_msg
 
     def joint_state(self, m) -> JointState:
         js = self.joints
-        js.header.stamp = self._stamp_of(m.step)
-        js.position = m.theta_m.tolist()
-        js.velocity = m.omega_m.tolist()
-        js.effort = electrical_torque(self.params, m.theta_m, m.current).tolist()
+        self._stamp_of(m.step)
+        pos, vel, eff = self._joint_views
+        pos[:] = m.theta_m
+        vel[:] = m.omega_m
+        eff[:] = electrical_torque(self.params, m.theta_m, m.current)
         return js
 
 

@@ -4,7 +4,9 @@ Mode ``lock_step`` (default; docs/design.md §2.4):
 
 1. the server publishes the state of step k: ``engine/state`` first (so a
    driver that needs the crank angle of step k can pair them by ``step``),
-   then ``/clock`` and ``actuator/state``;
+   then ``/clock`` when k is a multiple of ``clock_every`` (the decimated
+   clock, :mod:`ctamd_sim.clock`: the driver works from step indices, the
+   other nodes need no 50 µs resolution), then ``actuator/state``;
 2. it waits for the command whose ``step`` is k;
 3. on that command it integrates k → k+1 with the command's voltages held over
    the step and publishes step k+1 — the loop is driven by the command, no
@@ -60,8 +62,9 @@ SERVER_PARAMS = ('mode', 'watchdog_timeout', 'watchdog_step_period', 'republish_
 class Outputs:
     """Where the server sends a state: callables taking the Measurement (and the watchdog flag)."""
     engine: Callable            # engine(m): engine/state
-    state: Callable             # state(m, watchdog_tripped): /clock, then actuator/state
+    state: Callable             # state(m, watchdog_tripped): actuator/state
     joints: Callable            # joints(m): joint_states
+    clock: Callable | None = None   # clock(step): /clock, every clock_every steps
 
 
 class _Throttle:
@@ -84,7 +87,7 @@ class LockStepServer:
     def __init__(self, sim, out: Outputs, *, mode='lock_step', watchdog_timeout=1.0, watchdog_step_period=0.1,
                  republish_period=0.25, free_run_real_time_factor=0.05, free_run_tick=0.01,
                  joint_states_every=10, engine_state_every=1, wait_for_subscribers=1,
-                 max_speed_rpm=MAX_SPEED_RPM, subscriber_count: Callable[[], int] = lambda: 0, clock: Callable[[], float] = time.monotonic,
+                 max_speed_rpm=MAX_SPEED_RPM, clock_every: int = 1, subscriber_count: Callable[[], int] = lambda: 0, clock: Callable[[], float] = time.monotonic,
                  log=None):
         if mode not in MODES:
             raise ValueError(f"mode must be 'lock_step' or 'free_run', got {mode!r}")
@@ -96,6 +99,9 @@ class LockStepServer:
         self.watchdog_step_period = watchdog_step_period
         self.republish_period = republish_period
         self.js_every, self.es_every = joint_states_every, engine_state_every
+        if int(clock_every) < 1:
+            raise ValueError(f'clock_every must be >= 1, got {clock_every!r}')
+        self.clock_every = int(clock_every)
         self.wait_subs = wait_for_subscribers if mode == 'lock_step' else 0
         self.subscriber_count = subscriber_count
         if mode == 'lock_step':
@@ -128,9 +134,12 @@ class LockStepServer:
 
     def _publish(self, m):
         k = m.step
+        out = self.out
         if self.es_every and k % self.es_every == 0:
-            self.out.engine(m)
-        self.out.state(m, self.watchdog_tripped)
+            out.engine(m)
+        if out.clock is not None and k % self.clock_every == 0:
+            out.clock(k)
+        out.state(m, self.watchdog_tripped)
         self.counters['states_published'] += 1
         if self.js_every and k % self.js_every == 0:
             self.out.joints(m)

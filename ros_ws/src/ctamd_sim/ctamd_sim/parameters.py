@@ -10,7 +10,7 @@ from __future__ import annotations
 from ctamd_runtime.schema import SHARED, Param, Schema
 from ctamd_runtime.speed import MAX_SPEED_RPM
 
-from . import config
+from . import clock, config
 
 NODE = (
     Param('mode', 'lock_step', 'lock_step (wait for each command) | free_run (wall timer, hold last command)',
@@ -35,7 +35,7 @@ NODE = (
           'exists)'),
 )
 
-SCHEMA = Schema('sim', (SHARED, *NODE, config.SCHEMA))
+SCHEMA = Schema('sim', (SHARED, *NODE, clock.SCHEMA, config.SCHEMA))
 
 # node attribute each live parameter sets
 LIVE_ATTRIBUTES = {'joint_states_every': 'js_every', 'engine_state_every': 'es_every'}

@@ -6,7 +6,10 @@ the endpoints and forwards to them.
 
 QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
 volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
-the re-publish, and a late joiner must not receive stale steps.  joint_states
+the re-publish, and a late joiner must not receive stale steps.  /clock goes
+out every ``clock_every`` steps (``clock.rate_hz``, :mod:`ctamd_sim.clock`).
+actuator/command is a hot subscription of ``run_node`` (taken without the
+executor, ctamd_runtime.run.HotLane).  joint_states
 is best effort (viewers only); /diagnostics the default (reliable, depth 10).
 Timers use a steady clock, so ``use_sim_time`` set on this node (e.g. by a
 shared ``/**`` params file) cannot stall its own watchdog.
@@ -32,6 +35,7 @@ from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
 from . import convert
+from .clock import clock_every
 from .engine_sim import EngineSim, load_suite
 from .lockstep import SERVER_PARAMS, LockStepServer, Outputs
 from .parameters import LIVE_ATTRIBUTES, NODE, SCHEMA
@@ -45,6 +49,7 @@ def declare_parameters(node) -> tuple[dict, dict, SuiteParams]:
     """Declare every parameter; return (this node's own settings, the EngineSim config, the model)."""
     p = declare_schema(node, SCHEMA)
     own = {q.name: p[q.name] for q in NODE}
+    own['clock.rate_hz'] = p['clock.rate_hz']
     return own, {k: p[k] for k in simcfg.BY_NAME}, load_suite(p['model_file'], model_overrides(p))
 
 
@@ -74,11 +79,11 @@ class SimNode(Node):
         self.pub_joint = self.create_publisher(JointState, 'joint_states', VIEWER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.server = LockStepServer(
-            sim, Outputs(self._pub_engine, self._pub_state, self._pub_joints),
-            **{name: own[name] for name in SERVER_PARAMS},
+            sim, Outputs(self._pub_engine, self._pub_state, self._pub_joints, self._pub_clock),
+            **{name: own[name] for name in SERVER_PARAMS}, clock_every=clock_every(sim.dt, own['clock.rate_hz']),
             subscriber_count=self.pub_state.get_subscription_count, clock=time.monotonic, log=self.get_logger())
         watch_parameters(self)
-        self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
+        self.sub_cmd = self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
         self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
         self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
@@ -88,7 +93,8 @@ class SimNode(Node):
         self.server.start()
         self.get_logger().info(
             f'{self.server.mode}: {sim.n_valves} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
-            f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
+            f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; /clock every '
+            f'{self.server.clock_every} steps; '
             f'waiting for actuator/command step 0')
 
     # outputs: LockStepServer decides what is published and when
@@ -96,9 +102,10 @@ class SimNode(Node):
         self.pub_engine.publish(self.msgs.engine_state(m))
 
     def _pub_state(self, m, watchdog_tripped):
-        st = self.msgs.actuator_state(m, watchdog_tripped)
-        self.pub_clock.publish(self.msgs.clock(m.step))
-        self.pub_state.publish(st)
+        self.pub_state.publish(self.msgs.actuator_state(m, watchdog_tripped))
+
+    def _pub_clock(self, k):
+        self.pub_clock.publish(self.msgs.clock(k))
 
     def _pub_joints(self, m):
         self.pub_joint.publish(self.msgs.joint_state(m))
@@ -145,7 +152,7 @@ def _final_counters(node: SimNode):
 def main(args=None):
     lean = _lean_requested(sys.argv if args is None else args)
     return run_node(lambda: SimNode(start_parameter_services=not lean), name='sim', args=args,
-                    config_errors=(ParameterError,), on_exit=_final_counters)
+                    config_errors=(ParameterError,), on_exit=_final_counters, hot=lambda node: [node.sub_cmd])
 
 
 if __name__ == '__main__':

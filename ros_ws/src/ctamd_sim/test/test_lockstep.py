@@ -66,14 +66,15 @@ class Log:
 class Rig:
     """A server on a FakeSim, fake time and recording outputs."""
 
-    def __init__(self, sim=None, subscribers=1, **kw):
+    def __init__(self, sim=None, subscribers=1, clock_out=False, **kw):
         self.sim = sim or FakeSim()
         self.clock, self.log = FakeClock(), Log()
         self.published = []               # (kind, step[, watchdog_tripped]) in publication order
         self.subscribers = subscribers
         out = Outputs(engine=lambda m: self.published.append(('engine', m.step)),
                       state=lambda m, wd: self.published.append(('state', m.step, wd)),
-                      joints=lambda m: self.published.append(('joints', m.step)))
+                      joints=lambda m: self.published.append(('joints', m.step)),
+                      clock=(lambda k: self.published.append(('clock', k))) if clock_out else None)
         self.server = LockStepServer(self.sim, out, clock=self.clock, log=self.log,
                                      subscriber_count=lambda: self.subscribers, **kw)
 
@@ -311,7 +312,28 @@ def test_server_params_are_the_keyword_arguments_the_node_fills():
     import inspect
     from ctamd_sim.lockstep import SERVER_PARAMS
     kw = [p.name for p in inspect.signature(LockStepServer).parameters.values() if p.kind == p.KEYWORD_ONLY]
-    assert set(SERVER_PARAMS) == set(kw) - {'subscriber_count', 'clock', 'log'}
+    assert set(SERVER_PARAMS) == set(kw) - {'subscriber_count', 'clock', 'log', 'clock_every'}
+
+
+def test_clock_goes_out_every_clock_every_steps_between_engine_and_actuator_state():
+    r = Rig(clock_out=True, clock_every=3)
+    r.server.start()
+    for _ in range(7):
+        r.answer()
+    assert [p[1] for p in r.published if p[0] == 'clock'] == [0, 3, 6]
+    assert r.states() == list(range(8))             # the lock-step itself is every step
+    i = r.published.index(('clock', 3))
+    assert r.published[i - 1] == ('engine', 3) and r.published[i + 1] == ('state', 3, False)
+
+
+def test_a_republished_state_repeats_its_clock_only_on_the_grid():
+    r = Rig(clock_out=True, clock_every=2)
+    r.server.start()
+    r.answer()                                      # step 1: off the grid
+    r.tick(r.server.republish_period + 1e-3)
+    assert r.states() == [0, 1, 1] and [p for p in r.published if p[0] == 'clock'] == [('clock', 0)]
+    with pytest.raises(ValueError, match='clock_every'):
+        Rig(clock_every=0)
 
 
 # issue 12 item 16: the sim validates speed commands with the driver's one rule
