@@ -8,7 +8,8 @@ The suite's topics are recorded with the suite's types (:mod:`ctamd_bringup.reco
 whatever else publishes there; a publisher of another type is warned about
 (topic, type, node) and counted in the final report.
 Timestamps are the node clock (simulated time under use_sim_time), so a rerun
-gives the same bag.  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
+gives the same bag; under use_sim_time the step-rate messages carry their own
+stamp (:mod:`ctamd_bringup.stamps`: /clock ticks at 1 kHz, they come at 20 kHz).  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
 ``ros2 run ctamd_bringup bag_reindex BAG`` recovers.
 
 Parameters: :data:`ctamd_bringup.parameters.RECORDER` (all read-only; the
@@ -35,6 +36,7 @@ from ctamd_runtime.schema import model_overrides
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
 from .recording import SUBSCRIBED_AT_START, TypeGuard, suite_type
+from .stamps import STEP_STAMPED_TYPES, first_stamp_ns
 
 
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
@@ -73,6 +75,7 @@ class Recorder(Node):
     def __init__(self):
         super().__init__('recorder')
         cfg = declare_schema(self, RECORDER)
+        self.sim_time = bool(cfg['use_sim_time'])
         self.bag_path = Path(cfg['bag_path'] or f'bags/run_{datetime.now():%Y%m%d_%H%M%S}')
         self.depth = cfg['depth']
         self.pending = {self.resolve_topic_name(t): t for t in cfg['topics']}
@@ -145,13 +148,17 @@ class Recorder(Node):
             qos.durability = DurabilityPolicy.VOLATILE
         self.types[topic] = type_name
         self.bag.add_topic(topic, type_name, [bag_qos(q) for q in offered] or [bag_qos(qos)])
-        self.subs.append(self.create_subscription(
-            cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True))
+        write = self._write_stamped if self.sim_time and type_name in STEP_STAMPED_TYPES else self._write
+        self.subs.append(self.create_subscription(cls, topic, lambda data, t=topic: write(t, data), qos, raw=True))
         del self.pending[topic]
         self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def _write(self, topic: str, data: bytes):
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+
+    def _write_stamped(self, topic: str, data: bytes):
+        t = first_stamp_ns(data)
+        self.bag.write(topic, self.get_clock().now().nanoseconds if t is None else t, data)
 
     def close(self):
         with critical('closing the bag'):     # launch's follow-up signals wait for metadata.yaml

@@ -26,9 +26,9 @@ service and event of the node on each ``spin_once``).  A :class:`HotLane`
 waits on a wait set of those subscriptions only and takes and handles their
 messages directly, in the order given (``engine/state`` before
 ``actuator/state``: a step's pair is handled in publication order); the
-executor gets its turn at least every :data:`EXECUTOR_TURN_S` of wall time
-for the timers, services and the other subscriptions, and whenever no hot
-message comes for :data:`HOT_WAIT_S`.  The hot subscriptions stay in the
+executor gets its turn every :data:`EXECUTOR_TURN_S` of wall time for the
+timers, services and the other subscriptions (one wait-set build per turn,
+not per message), and after a turn with no hot message it waits itself.  The hot subscriptions stay in the
 executor too, so a message the lane has not taken yet is handled either way.
 
 Exit codes: 0 after a signal or when the node says it is finished, 2 for a
@@ -86,8 +86,7 @@ ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
-HOT_WAIT_S = 0.005     # a hot lane waits this long for its next message, then the executor waits (SLICE_S)
-EXECUTOR_TURN_S = 0.01  # while hot messages flow, the executor's timers and services run at least this often
+EXECUTOR_TURN_S = 0.02  # the executor's timers, services and other subscriptions run at least this often
 EXECUTOR_TURN_CALLBACKS = 16    # callbacks the executor may run per turn (the rest in the next turn)
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)
@@ -326,19 +325,18 @@ def executor_turn(executor: Executor, max_callbacks: int = EXECUTOR_TURN_CALLBAC
 
 
 def _spin_hot(executor: Executor, lane: HotLane, stop: 'StopFlag'):
-    """One round: hot messages for up to EXECUTOR_TURN_S, then the executor's turn."""
+    """One round: hot messages for EXECUTOR_TURN_S, then the executor's turn (a blocking wait if none came)."""
     t_end = time.monotonic() + EXECUTOR_TURN_S
     flowing = False
     while not stop.is_set():
         if lane.take():
             flowing = True
-            if time.monotonic() >= t_end:
-                break
-        elif time.monotonic() >= t_end or not lane.wait(HOT_WAIT_S):
+        remaining = t_end - time.monotonic()
+        if remaining <= 0 or not lane.wait(min(remaining, SLICE_S)):
             break
     if flowing:
         executor_turn(executor)
-    else:                   # quiet: wait in the executor (a hot message wakes it too)
+    else:                   # quiet for a whole round: wait in the executor (a hot message wakes it too)
         executor.spin_once(timeout_sec=SLICE_S)
 
 
