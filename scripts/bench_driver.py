@@ -6,7 +6,7 @@
 
 Prints, per step: DriverCore.step alone (in-process against ctamd_sim's
 EngineSim, the plant's own time excluded), and the node's whole state
-callback (ActuatorState message in → ActuatorCommand published).  Run it
+callback (ActuatorState bytes in → ActuatorCommand published).  Run it
 after `source scripts/env.sh` (the core takes its constants from the built
 ctamd_interfaces).  Plans are the planner's Nelder–Mead plans at 6000 rpm
 (cached like the driver tests').
@@ -68,8 +68,9 @@ def bench_core(n_valves, steps):
 
 def bench_node(sim_names, steps):
     import rclpy
-    from ctamd_interfaces.msg import ActuatorState, EngineState
+    from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineState
     from ctamd_sim.engine_sim import EngineSim
+    from rclpy.serialization import deserialize_message, serialize_message
     from ctamd_runtime.network import isolate
     from ctamd_testing.domain import free_domain
     isolate(os.environ)
@@ -93,7 +94,7 @@ def bench_node(sim_names, steps):
         m = sim.measurement
         for _ in range(steps):
             e = EngineState(step=m.step, speed_rpm=m.speed_rpm, crank_angle_deg=m.crank_angle_deg, cycle=m.cycle)
-            node._on_engine(e)
+            node._on_engine_cdr(serialize_message(e))
             s = ActuatorState()
             s.step = m.step
             s.header.stamp.sec, s.header.stamp.nanosec = int(m.time), int((m.time % 1) * 1e9)
@@ -103,10 +104,12 @@ def bench_node(sim_names, steps):
             s.fault = m.fault.astype(np.uint8).tolist()
             s.last_impact_velocity = m.last_impact_velocity
             s.impact_count = m.impact_count.astype(np.uint32).tolist()
+            data = serialize_message(s)              # the bytes DDS hands over (the driver reads them in place)
             t0 = time.perf_counter()
-            node._on_state(s)
+            node._on_state_cdr(data)
             ts.append(time.perf_counter() - t0)
-            m = sim.step(np.asarray(sent[-1].voltage))
+            cmd = sent[-1] if not isinstance(sent[-1], bytes) else deserialize_message(sent[-1], ActuatorCommand)
+            m = sim.step(np.asarray(cmd.voltage))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -13,6 +13,7 @@ from std_msgs.msg import Header
 
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, ControllerState, EngineState, ValveEvent
 from ctamd_interfaces.srv import PlanTrajectory
+from ctamd_runtime.cdr import actuator_command_layout, actuator_state_layout, engine_state_layout
 
 from .driver_core import EngineInput
 from .events import EventMetrics
@@ -57,6 +58,46 @@ def measurement(msg, n: int) -> SimpleNamespace:
                            impact_count=_per_valve(msg.impact_count, n, np.int64, 0))
 
 
+class WireState:
+    """An ActuatorState read straight from its CDR bytes (:class:`StateReader`): the fields the driver uses."""
+    __slots__ = ('header', 'step', 'valve_names', 'theta_m', 'omega_m', 'current', 'lift', 'voltage', 'seated',
+                 'at_stop', 'fault', 'last_impact_velocity', 'impact_count', 'watchdog_tripped')
+
+
+class StateReader:
+    """Reads ActuatorState bytes of the driver's valve list without rclpy's per-field conversion.
+
+    ``read(data)`` is None for bytes of another layout (another valve list, a
+    frame id, other array sizes): the node then lets rclpy deserialise them, and
+    the lock-step client judges them as before.  The arrays are views of a
+    private copy of the bytes (writable, owned by the one state).
+    """
+
+    FIELDS = ('theta_m', 'omega_m', 'current', 'lift', 'voltage', 'seated', 'at_stop', 'fault',
+              'last_impact_velocity', 'impact_count')
+
+    def __init__(self, names):
+        self.names = list(names)
+        self.layout = actuator_state_layout(self.names)
+        self._slots = [(f, *self.layout.slots[f]) for f in self.FIELDS]
+        self._sec, self._nsec, self._step, self._wd = (self.layout.slots[f][0] for f in
+                                                       ('sec', 'nanosec', 'step', 'watchdog_tripped'))
+
+    def read(self, data) -> WireState | None:
+        if not self.layout.matches(data):
+            return None
+        buf = bytearray(data)
+        s = WireState()
+        s.header = Header(stamp=TimeMsg(sec=int.from_bytes(buf[self._sec:self._sec + 4], 'little', signed=True),
+                                        nanosec=int.from_bytes(buf[self._nsec:self._nsec + 4], 'little')))
+        s.step = int.from_bytes(buf[self._step:self._step + 8], 'little')
+        s.watchdog_tripped = bool(buf[self._wd])
+        s.valve_names = self.names
+        for f, off, dtype, n in self._slots:
+            setattr(s, f, np.frombuffer(buf, dtype, n, off))
+        return s
+
+
 def engine_input(msg: EngineState) -> EngineInput | None:
     """EngineState -> EngineInput; None for NaN or negative fields."""
     if not (math.isfinite(msg.crank_angle_deg) and math.isfinite(msg.speed_rpm)) or msg.speed_rpm < 0:
@@ -80,24 +121,49 @@ class Commands:
     """The one preallocated ActuatorCommand the lock-step answers are written into.
 
     Its voltage is an ``array.array`` refilled in place through a numpy view
-    (publishing reads its buffer); the last
-    answer stays in it for a re-send until the next answer overwrites it.
+    (publishing reads its buffer); the last answer stays in it for a re-send
+    until the next answer overwrites it.  Its ``valve_names`` are empty (the
+    sim's rule, ctamd_sim.lockstep: empty means its own order): the answer is in the
+    order of a state whose names the driver has just checked against its own,
+    and 16 strings per step were the larger part of the command's bytes.
     """
 
     def __init__(self, names):
-        self.msg = ActuatorCommand()
-        self.msg.valve_names = list(names)
-        self.msg.voltage = array.array('d', bytes(8 * len(names)))
-        self._v = np.frombuffer(self.msg.voltage, dtype=np.float64)     # the array the message holds (a copy)
+        self._wire = actuator_command_layout(len(names)).writer()
+        self._v = self._wire.views
 
-    def answer(self, step: int, header, voltage) -> ActuatorCommand:
-        """The command answering state ``step`` (its header's stamp and frame copied)."""
-        cmd = self.msg
-        cmd.header.stamp = header.stamp
-        cmd.header.frame_id = header.frame_id
-        cmd.step = step
-        self._v[:] = voltage
-        return cmd
+    def answer(self, step: int, header, voltage):
+        """The command answering state ``step`` (its header's stamp and frame copied), as CDR bytes
+        (ctamd_runtime.cdr: rclpy's per-field conversion was half the publish); a typed message
+        for a state with a frame id."""
+        if header.frame_id:
+            return command(step, [], voltage, header)
+        v = self._v
+        v['sec'][0], v['nanosec'][0] = header.stamp.sec, header.stamp.nanosec
+        v['step'][0] = step
+        v['voltage'][:] = voltage
+        return self._wire.bytes()
+
+
+class WireEngine:
+    """An EngineState read from its CDR bytes (:class:`EngineReader`): the fields the driver uses."""
+    __slots__ = ('step', 'speed_rpm', 'speed_command_rpm', 'crank_angle_deg', 'cycle')
+
+
+class EngineReader:
+    """EngineState bytes read in place (None for another layout: rclpy's turn)."""
+
+    def __init__(self):
+        self.layout = engine_state_layout()
+        self._slots = [(f, *self.layout.slots[f]) for f in WireEngine.__slots__]
+
+    def read(self, data) -> WireEngine | None:
+        if not self.layout.matches(data):
+            return None
+        e = WireEngine()
+        for f, off, dtype, _n in self._slots:
+            setattr(e, f, np.frombuffer(data, dtype, 1, off)[0].item())
+        return e
 
 
 def controller_state(s: dict, header_stamp, step: int, names) -> ControllerState:

@@ -15,7 +15,9 @@ so they keep running when simulated time stops.  Lock-step works from the step i
 ActuatorState (the driver's time), never from /clock: the sim publishes /clock decimated (1 kHz), which
 under ``use_sim_time`` only stamps /diagnostics.  engine/state and actuator/state are ``run_node``'s hot
 subscriptions (ctamd_runtime.run.HotLane: taken without the executor, engine/state of a step first), and
-the answer is one preallocated ActuatorCommand refilled in place (convert.Commands).  Parameters: ctamd_driver.parameters.SCHEMA.
+engine/state and actuator/state are taken as raw CDR and read in place (convert.EngineReader, StateReader;
+rclpy deserialises what does not match the driver's valve list), and the answer is one preallocated
+ActuatorCommand's bytes refilled in place (convert.Commands; ctamd_runtime.cdr).  Parameters: ctamd_driver.parameters.SCHEMA.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import SetBool, Trigger
 
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
@@ -62,6 +65,7 @@ class DriverNode(Node):
         self._checker = ThreadPoolExecutor(1, thread_name_prefix='plan_check')
         self._checked: queue.SimpleQueue = queue.SimpleQueue()     # (request, CheckedAnswer) for the plan tick
         self.core: DriverCore | None = None
+        self.wire: convert.StateReader | None = None
         if g['valve_names']:
             self._make_core(g['valve_names'])
         self.engine: EngineInput | None = None
@@ -72,8 +76,11 @@ class DriverNode(Node):
         self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.sub_state = self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
-        self.sub_engine = self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
+        self.sub_state = self.create_subscription(ActuatorState, 'actuator/state', self._on_state_cdr, LOCKSTEP_QOS,
+                                                  raw=True)
+        self.engine_wire = convert.EngineReader()
+        self.sub_engine = self.create_subscription(EngineState, 'engine/state', self._on_engine_cdr, LOCKSTEP_QOS,
+                                                   raw=True)
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -94,6 +101,7 @@ class DriverNode(Node):
     def _make_core(self, names):
         self.core = DriverCore(names, self.suite, self.cfg)
         self.commands = convert.Commands(names)
+        self.wire = convert.StateReader(names)
         self.plans.attach(self.core)
 
     def _drain_log(self):
@@ -104,6 +112,10 @@ class DriverNode(Node):
             self.core.supervisor.log.clear()
 
     # -- lock-step -----------------------------------------------------------------
+    def _on_state_cdr(self, data: bytes):
+        msg = self.wire.read(data) if self.wire is not None else None
+        self._on_state(msg if msg is not None else deserialize_message(data, ActuatorState))
+
     def _on_state(self, msg: ActuatorState):
         t_cb, now = time.perf_counter(), time.monotonic()
         ls = self.lockstep
@@ -113,7 +125,9 @@ class DriverNode(Node):
         if act is Action.REJECT:
             self.get_logger().error(f'actuator state {msg.step} rejected: valve list/array sizes do not match '
                                     f'the {self.core.n} valves; answering 0 V', throttle_duration_sec=2.0)
-            self._answer(msg, np.zeros(self.core.n))
+            # with its valve names: a sim with other valves refuses it (an empty list would be its own order)
+            self._send(cmd := convert.command(msg.step, ls.valve_names, np.zeros(self.core.n), msg.header))
+            ls.answered(cmd)
         elif act is Action.RESEND:
             self._send(ls.last_command)
         elif act is Action.STEP:
@@ -142,6 +156,10 @@ class DriverNode(Node):
         self.events_out['events'] += 1
         if not e.within_limits:           # logged by the core, throttled
             self.events_out['events_out_of_limits'] += 1
+
+    def _on_engine_cdr(self, data: bytes):
+        msg = self.engine_wire.read(data)
+        self._on_engine(msg if msg is not None else deserialize_message(data, EngineState))
 
     def _on_engine(self, msg: EngineState):
         eng = convert.engine_input(msg)

@@ -112,3 +112,39 @@ def test_diagnostics_levels_and_values():
     vals = {kv.key: kv.value for kv in st.values}
     assert st.level == DiagnosticStatus.ERROR and st.message == 'faults: MISSED_LANDING'
     assert vals['valve.cyl1_intake_a'].startswith('MISSED_LANDING')
+
+
+def test_state_reader_reads_the_serialised_state_as_its_measurement():
+    from rclpy.serialization import serialize_message
+    st = _state(fault=[ActuatorState.FAULT_STUCK, 0], last_impact_velocity=[0.1, float('nan')], impact_count=[3, 4],
+                omega_m=[1.0, 2.0], lift=[0.0, 0.008])
+    st.header.frame_id = ''
+    reader = convert.StateReader(NAMES)
+    w = reader.read(serialize_message(st))
+    assert w is not None and w.step == 7 and w.header.stamp == st.header.stamp and w.valve_names == NAMES
+    a, b = convert.measurement(w, 2), convert.measurement(st, 2)
+    for f in vars(b):
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
+    assert convert.state_sizes(w) == convert.state_sizes(st)
+    w.theta_m[0] = 5.0                                   # its own copy of the bytes: writable
+    assert reader.read(serialize_message(_state())) is None          # frame_id 'engine': rclpy's turn
+    other = _state()
+    other.header.frame_id, other.valve_names = '', NAMES[::-1]
+    assert reader.read(serialize_message(other)) is None
+
+
+def test_commands_are_the_bytes_of_the_answer_and_engine_bytes_read_back():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from ctamd_interfaces.msg import ActuatorCommand
+    st = _state()
+    st.header.frame_id = ''
+    data = convert.Commands(NAMES).answer(7, st.header, np.array([1.5, -2.0]))
+    cmd = deserialize_message(data, ActuatorCommand)
+    assert (cmd.step, cmd.voltage.tolist(), list(cmd.valve_names)) == (7, [1.5, -2.0], [])
+    assert cmd.header.stamp == st.header.stamp
+    typed = convert.Commands(NAMES).answer(7, _state().header, np.zeros(2))          # a frame id: typed
+    assert typed.header.frame_id == 'engine' and list(typed.valve_names) == []
+    es = EngineState(step=3, crank_angle_deg=90.0, speed_rpm=6000.0, cycle=2)
+    assert convert.engine_input(convert.EngineReader().read(serialize_message(es))) == convert.EngineInput(90.0, 6000.0, 2, 3)
+    es.header.frame_id = 'x'
+    assert convert.EngineReader().read(serialize_message(es)) is None

@@ -86,7 +86,7 @@ ENGINE_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 SLICE_S = 0.1          # longest a signal waits for the executor's wait to return
-EXECUTOR_TURN_S = 0.02  # the executor's timers, services and other subscriptions run at least this often
+EXECUTOR_TURN_S = 0.05  # the executor's timers, services and other subscriptions run at least this often
 EXECUTOR_TURN_CALLBACKS = 16    # callbacks the executor may run per turn (the rest in the next turn)
 CONFIG_ERROR = 2
 _INT64 = (-2 ** 63, 2 ** 63 - 1)

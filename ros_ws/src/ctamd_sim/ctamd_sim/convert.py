@@ -16,6 +16,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ctamd_model import electrical_torque
+from ctamd_runtime.cdr import (ACTUATOR_STATE_ARRAYS, actuator_command_layout, actuator_state_layout,
+                               engine_state_layout)
 from .faults import FAULT_NAMES  # noqa: F401 (the diagnostics' fault names)
 
 
@@ -64,6 +66,8 @@ class StateMessages:
                                    ('voltage', 'd', np.float64), ('fault', 'B', np.uint8),
                                    ('last_impact_velocity', 'd', np.float64), ('impact_count', 'I', np.uint32)):
             self._views.append((field, _buffer(st, field, code, n, dtype)))
+        self._wire = actuator_state_layout(valve_names).writer()      # the same messages as CDR bytes
+        self._engine_wire = engine_state_layout().writer()
         self.engine = EngineState()
         self.engine.header.stamp = self._stamp
         self.clock_msg = Clock(clock=self._stamp)
@@ -99,6 +103,26 @@ class StateMessages:
         st.watchdog_tripped = watchdog_tripped
         return st
 
+    def engine_state_cdr(self, m) -> bytes:
+        """:meth:`engine_state` as its serialised bytes (what the node publishes)."""
+        v = self._engine_wire.views
+        v['sec'][0], v['nanosec'][0] = divmod(m.step * self.dt_ns, 1_000_000_000)
+        v['step'][0], v['cycle'][0] = m.step, m.cycle
+        v['speed_rpm'][0], v['speed_command_rpm'][0] = m.speed_rpm, m.speed_command_rpm
+        v['crank_angle_deg'][0] = m.crank_angle_deg
+        return self._engine_wire.bytes()
+
+    def actuator_state_cdr(self, m, watchdog_tripped: bool) -> bytes:
+        """:meth:`actuator_state` as its serialised bytes (ctamd_runtime.cdr), which the node publishes:
+        rclpy's per-field conversion of the typed message was the larger half of the publish."""
+        v = self._wire.views
+        v['sec'][0], v['nanosec'][0] = divmod(m.step * self.dt_ns, 1_000_000_000)
+        v['step'][0] = m.step
+        for field, _ in ACTUATOR_STATE_ARRAYS:
+            v[field][:] = getattr(m, field)
+        v['watchdog_tripped'][0] = watchdog_tripped
+        return self._wire.bytes()
+
     def clock(self, k: int) -> Clock:
         self._stamp_of(k)
         return self.clock_msg
@@ -111,6 +135,22 @@ class StateMessages:
         vel[:] = m.omega_m
         eff[:] = electrical_torque(self.params, m.theta_m, m.current)
         return js
+
+
+class CommandReader:
+    """ActuatorCommand bytes with no valve names and one voltage per valve, read in place: (step, voltage
+    view), or None for any other layout (rclpy deserialises it and the server judges it as ever)."""
+
+    def __init__(self, n_valves: int):
+        self.layout = actuator_command_layout(n_valves)
+        self._step, _, _ = self.layout.slots['step']
+        self._v = self.layout.slots['voltage']
+
+    def read(self, data):
+        if not self.layout.matches(data):
+            return None
+        off, dtype, n = self._v
+        return int.from_bytes(data[self._step:self._step + 8], 'little'), np.frombuffer(data, dtype, n, off)
 
 
 def diagnostics(sim, server, rate: float, dt_ns: int) -> DiagnosticArray:

@@ -9,7 +9,10 @@ volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
 the re-publish, and a late joiner must not receive stale steps.  /clock goes
 out every ``clock_every`` steps (``clock.rate_hz``, :mod:`ctamd_sim.clock`).
 actuator/command is a hot subscription of ``run_node`` (taken without the
-executor, ctamd_runtime.run.HotLane).  joint_states
+executor, ctamd_runtime.run.HotLane).  The step-rate messages go out and come
+in as CDR bytes refilled or read in place (ctamd_runtime.cdr: rclpy's
+per-field conversion was most of the node's own time per step); a command of
+another layout (with valve names, another size) is deserialised by rclpy.  joint_states
 is best effort (viewers only); /diagnostics the default (reliable, depth 10).
 Timers use a steady clock, so ``use_sim_time`` set on this node (e.g. by a
 shared ``/**`` params file) cannot stall its own watchdog.
@@ -26,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
@@ -83,7 +87,9 @@ class SimNode(Node):
             **{name: own[name] for name in SERVER_PARAMS}, clock_every=clock_every(sim.dt, own['clock.rate_hz']),
             subscriber_count=self.pub_state.get_subscription_count, clock=time.monotonic, log=self.get_logger())
         watch_parameters(self)
-        self.sub_cmd = self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
+        self.cmd_wire = convert.CommandReader(sim.n_valves)
+        self.sub_cmd = self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command_cdr,
+                                                LOCKSTEP_QOS, raw=True)
         self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
         self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
@@ -99,16 +105,23 @@ class SimNode(Node):
 
     # outputs: LockStepServer decides what is published and when
     def _pub_engine(self, m):
-        self.pub_engine.publish(self.msgs.engine_state(m))
+        self.pub_engine.publish(self.msgs.engine_state_cdr(m))
 
     def _pub_state(self, m, watchdog_tripped):
-        self.pub_state.publish(self.msgs.actuator_state(m, watchdog_tripped))
+        self.pub_state.publish(self.msgs.actuator_state_cdr(m, watchdog_tripped))
 
     def _pub_clock(self, k):
         self.pub_clock.publish(self.msgs.clock(k))
 
     def _pub_joints(self, m):
         self.pub_joint.publish(self.msgs.joint_state(m))
+
+    def _on_command_cdr(self, data: bytes):
+        got = self.cmd_wire.read(data)
+        if got is None:
+            self._on_command(deserialize_message(data, ActuatorCommand))
+        else:
+            self.server.on_command(*got)
 
     def _on_command(self, msg):
         self.server.on_command(msg.step, convert.command_voltage(msg.voltage), msg.valve_names)

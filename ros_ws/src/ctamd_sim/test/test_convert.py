@@ -53,6 +53,12 @@ def test_state_messages_carry_the_measurement_and_stamp_k_dt():
     js = msgs.joint_state(m)
     assert list(js.name) == list(sim.valve_names) and js.position.tolist() == m.theta_m.tolist()
     assert js.effort.tolist() == electrical_torque(sim.params, m.theta_m, m.current).tolist()
+    from rclpy.serialization import deserialize_message
+    wire, st = deserialize_message(msgs.actuator_state_cdr(m, True), ActuatorState), msgs.actuator_state(m, True)
+    for f in ActuatorState.get_fields_and_field_types():        # the bytes published are the typed message
+        a, b = getattr(wire, f), getattr(st, f)
+        assert a == b if f in ('header', 'step', 'valve_names', 'watchdog_tripped') else \
+            np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True), f
     t = convert.stamp(3_000_000_001)
     assert (t.sec, t.nanosec) == (3, 1)
 
@@ -96,3 +102,18 @@ def test_diagnostics_stamp_is_the_sim_time():
         s.step([0.0, 0.0])
     arr = convert.diagnostics(s, _server(s), 0.0, 50_000)
     assert (arr.header.stamp.sec, arr.header.stamp.nanosec) == (0, 150_000)
+
+
+def test_engine_bytes_and_command_reader():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from ctamd_interfaces.msg import ActuatorCommand, EngineState
+    sim = EngineSim(VALVES)
+    m = sim.step([-24.0, 0.0])
+    msgs = convert.StateMessages(sim.valve_names, 50_000, sim.params)
+    assert deserialize_message(msgs.engine_state_cdr(m), EngineState) == msgs.engine_state(m)
+    cmd = ActuatorCommand(step=4, voltage=[1.0, -3.0])
+    step, v = convert.CommandReader(2).read(serialize_message(cmd))
+    assert step == 4 and v.tolist() == [1.0, -3.0]
+    cmd.valve_names = list(sim.valve_names)             # with names: rclpy's path, the server checks them
+    assert convert.CommandReader(2).read(serialize_message(cmd)) is None
+    assert convert.CommandReader(3).read(serialize_message(ActuatorCommand(step=4, voltage=[1.0, -3.0]))) is None
