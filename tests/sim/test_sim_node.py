@@ -28,6 +28,9 @@ from ctamd_sim.sim_node import LOCKSTEP_QOS  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
+from ctamd_sim.clock import clock_every  # noqa: E402
+from ctamd_sim.parameters import SCHEMA  # noqa: E402
+
 STARTUP_TIMEOUT = 60.0     # s: the machine is shared; imports alone can take seconds
 
 # A configuration that exercises the noisy, quantised, disturbed plant, so that
@@ -128,8 +131,8 @@ class Driver:
 
 
 def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rclpy_context):
-    """N lock-step steps over ROS equal EngineSim in-process bit for bit; /clock and the stamps
-    advance by exactly one control step per step; engine/state pairs with every step."""
+    """N lock-step steps over ROS equal EngineSim in-process bit for bit; the stamps advance by exactly
+    one control step per step, /clock by clock_every steps; engine/state pairs with every step."""
     N = 300
     pf = write_params(tmp_path)
     sim = start_sim(tmp_path, ros_domain, pf)
@@ -169,11 +172,13 @@ def test_lockstep_matches_in_process_engine_sim_exactly(tmp_path, ros_domain, rc
             m = ref.step(voltage_profile(k, ref.n_valves))
     assert impacts >= 4        # the profile really lands valves (on the stop, with bounces)
 
-    # /clock: one message per published state, strictly one step apart once running;
+    # /clock: decimated to clock.rate_hz (1 kHz: every 20th step), strictly on that grid once running;
     # before the first command the sim may re-publish step 0 (a late subscriber).
+    every = clock_every(ref.dt, SCHEMA.defaults()['clock.rate_hz'])
+    assert every == 20 and N % every == 0
     distinct = [c for i, c in enumerate(drv.clocks) if i == 0 or c != drv.clocks[i - 1]]
     assert distinct[0] == 0
-    assert np.all(np.diff(distinct) == dt_ns), np.unique(np.diff(distinct))
+    assert np.all(np.diff(distinct) == every * dt_ns), np.unique(np.diff(distinct))
     assert distinct[-1] == N * dt_ns
 
 
