@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from types import SimpleNamespace
 
 import numpy as np
@@ -155,14 +156,17 @@ class EngineReader:
 
     def __init__(self):
         self.layout = engine_state_layout()
-        self._slots = [(f, *self.layout.slots[f]) for f in WireEngine.__slots__]
+        slots = self.layout.slots
+        self._at = slots['step'][0]
+        # step, speed, speed command, crank angle, cycle: contiguous, 8-aligned, in this order
+        assert [slots[f][0] - self._at for f in WireEngine.__slots__] == [0, 8, 16, 24, 32], slots
+        self._unpack = struct.Struct('<Q3dQ').unpack_from
 
     def read(self, data) -> WireEngine | None:
         if not self.layout.matches(data):
             return None
         e = WireEngine()
-        for f, off, dtype, _n in self._slots:
-            setattr(e, f, np.frombuffer(data, dtype, 1, off)[0].item())
+        e.step, e.speed_rpm, e.speed_command_rpm, e.crank_angle_deg, e.cycle = self._unpack(data, self._at)
         return e
 
 

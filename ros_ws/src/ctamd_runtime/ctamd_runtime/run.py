@@ -302,14 +302,13 @@ class HotLane:
                     callback(got[0])
         return n
 
-    def wait(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` for a message on any hot subscription; True if one is ready."""
+    def wait(self, timeout_s: float):
+        """Wait up to ``timeout_s`` for a message on any hot subscription (then :meth:`take` them)."""
         ws = self._wait_set
         ws.clear_entities()
         for h in self._handles:
             ws.add_subscription(h)
         ws.wait(int(timeout_s * 1e9))        # releases the GIL: worker threads run meanwhile
-        return bool(ws.get_ready_entities('subscription'))
 
 
 def executor_turn(executor: Executor, max_callbacks: int = EXECUTOR_TURN_CALLBACKS):
@@ -332,8 +331,9 @@ def _spin_hot(executor: Executor, lane: HotLane, stop: 'StopFlag'):
         if lane.take():
             flowing = True
         remaining = t_end - time.monotonic()
-        if remaining <= 0 or not lane.wait(min(remaining, SLICE_S)):
+        if remaining <= 0:
             break
+        lane.wait(remaining)
     if flowing:
         executor_turn(executor)
     else:                   # quiet for a whole round: wait in the executor (a hot message wakes it too)
