@@ -71,6 +71,8 @@ class DriverNode(Node):
         self.engine: EngineInput | None = None
         self.loop = LoopTimer(time.monotonic())
         self.events_out = dict(events=0, events_out_of_limits=0)
+        self._stale_timeout = g['supervisor.stale_timeout_s']
+        self._last_state_at: float | None = None        # monotonic time of the last actuator state
 
         self.pub_cmd = self.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
         self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
@@ -118,6 +120,11 @@ class DriverNode(Node):
 
     def _on_state(self, msg: ActuatorState):
         t_cb, now = time.perf_counter(), time.monotonic()
+        # The hot lane hands over states that waited while the process was stopped before the
+        # stale timer's turn: a gap longer than its timeout is checked first, as the timer would.
+        if self._last_state_at is not None and now - self._last_state_at > self._stale_timeout:
+            self._stale_tick()
+        self._last_state_at = now
         ls = self.lockstep
         act = ls.on_state(msg.step, msg.valve_names, convert.state_sizes(msg), self.pub_cmd.get_subscription_count)
         if self.core is None and ls.valve_names:
