@@ -350,7 +350,7 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
     """Build the node, spin it until a signal (or ``finished(node)``), clean up; return the exit code.
 
     ``make_executor(node)`` gives the executor (default single-threaded);
-    ``hot(node)`` the subscriptions of a :class:`HotLane` (taken in that order);
+    ``hot(node)`` the subscriptions of a :class:`HotLane` (taken in that order; none: the executor alone);
     ``config_errors`` are the exception types that mean a bad configuration
     while the node is built; ``on_stop(node)`` runs before the executor shuts
     down (cancel background work), ``on_exit(node)`` after it, before the node
@@ -371,7 +371,8 @@ def run_node(make_node: Callable[[], object], *, name: str, args=None,
             return CONFIG_ERROR
         executor = make_executor(node) if make_executor else SingleThreadedExecutor()
         executor.add_node(node)
-        lane = HotLane(node, hot(node)) if hot is not None else None
+        hot_subs = hot(node) if hot is not None else ()
+        lane = HotLane(node, hot_subs) if hot_subs else None
         while not stop.is_set() and rclpy.ok() and not (finished and finished(node)):
             try:
                 if lane is None:

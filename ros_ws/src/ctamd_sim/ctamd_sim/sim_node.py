@@ -8,8 +8,9 @@ QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
 volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
 the re-publish, and a late joiner must not receive stale steps.  /clock goes
 out every ``clock_every`` steps (``clock.rate_hz``, :mod:`ctamd_sim.clock`).
-actuator/command is a hot subscription of ``run_node`` (taken without the
-executor, ctamd_runtime.run.HotLane).  The step-rate messages go out and come
+In lock_step mode actuator/command is a hot subscription of ``run_node`` (taken
+without the executor, ctamd_runtime.run.HotLane; free_run keeps the executor
+for its fast timer).  The step-rate messages go out and come
 in as CDR bytes refilled or read in place (ctamd_runtime.cdr: rclpy's
 per-field conversion was most of the node's own time per step); a command of
 another layout (with valve names, another size) is deserialised by rclpy.  joint_states
@@ -162,10 +163,15 @@ def _final_counters(node: SimNode):
     print(f'[sim] final: {node.server.summary()}', flush=True)
 
 
+def _hot(node: SimNode):
+    # free_run steps on its own fast timer (free_run_tick): the executor must serve it at its rate
+    return [node.sub_cmd] if node.server.mode == 'lock_step' else []
+
+
 def main(args=None):
     lean = _lean_requested(sys.argv if args is None else args)
     return run_node(lambda: SimNode(start_parameter_services=not lean), name='sim', args=args,
-                    config_errors=(ParameterError,), on_exit=_final_counters, hot=lambda node: [node.sub_cmd])
+                    config_errors=(ParameterError,), on_exit=_final_counters, hot=_hot)
 
 
 if __name__ == '__main__':
