@@ -222,7 +222,8 @@ def main():
         print(f'lock-step over DDS (sim + driver nodes), {len(names)} valves at {a.rpm:g} rpm: {med["rate"]:.0f} '
               f'steps/s ({med["rate"] * 50e-6:.3f}x real time at 20 kHz; median of {len(rows)}: '
               f'{", ".join(f"{r["rate"]:.0f}" for r in rows)}); CPU per step sim {med["sim_us"]:.0f} µs + driver '
-              f'{med["drv_us"]:.0f} µs')
+              f'{med["drv_us"]:.0f} µs (the round trip is sequential: <= {1e6 / (med["sim_us"] + med["drv_us"]):.0f} '
+              f'steps/s at this CPU cost, without the DDS latency)')
 
 
 if __name__ == '__main__':
