@@ -338,6 +338,7 @@ def _spin_hot(executor: Executor, lane: HotLane, stop: 'StopFlag'):
         executor_turn(executor)
     else:                   # quiet for a whole round: wait in the executor (a hot message wakes it too)
         executor.spin_once(timeout_sec=SLICE_S)
+        executor_turn(executor)         # and the rest of what is ready
 
 
 def run_node(make_node: Callable[[], object], *, name: str, args=None,

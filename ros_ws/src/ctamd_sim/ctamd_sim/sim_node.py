@@ -8,9 +8,9 @@ QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
 volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
 the re-publish, and a late joiner must not receive stale steps.  /clock goes
 out every ``clock_every`` steps (``clock.rate_hz``, :mod:`ctamd_sim.clock`).
-In lock_step mode actuator/command is a hot subscription of ``run_node`` (taken
-without the executor, ctamd_runtime.run.HotLane; free_run keeps the executor
-for its fast timer).  The step-rate messages go out and come
+In lock_step mode engine/command and actuator/command are hot subscriptions of
+``run_node`` (taken without the executor, in that order, ctamd_runtime.run.HotLane;
+free_run keeps the executor for its fast timer).  The step-rate messages go out and come
 in as CDR bytes refilled or read in place (ctamd_runtime.cdr: rclpy's
 per-field conversion was most of the node's own time per step); a command of
 another layout (with valve names, another size) is deserialised by rclpy.  joint_states
@@ -91,7 +91,8 @@ class SimNode(Node):
         self.cmd_wire = convert.CommandReader(sim.n_valves)
         self.sub_cmd = self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command_cdr,
                                                 LOCKSTEP_QOS, raw=True)
-        self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
+        self.sub_engine_cmd = self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command,
+                                                       ENGINE_COMMAND_QOS)
         self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -164,8 +165,9 @@ def _final_counters(node: SimNode):
 
 
 def _hot(node: SimNode):
-    # free_run steps on its own fast timer (free_run_tick): the executor must serve it at its rate
-    return [node.sub_cmd] if node.server.mode == 'lock_step' else []
+    # engine/command first: a speed command that came before a step's command applies from that step,
+    # as with the executor.  free_run steps on its own fast timer (free_run_tick): the executor alone.
+    return [node.sub_engine_cmd, node.sub_cmd] if node.server.mode == 'lock_step' else []
 
 
 def main(args=None):
