@@ -11,7 +11,13 @@ Client      planner/plan_trajectory (PlanTrajectory; relative, so /planner/plan_
             plan stored from the next plan tick, so a big answer never holds the lock-step callback
 
 Wall-clock (steady) timers run the planner requests, the stale-state watchdog and the diagnostics,
-so they keep running when simulated time stops.  Parameters: ctamd_driver.parameters.SCHEMA.
+so they keep running when simulated time stops.  Lock-step works from the step index and stamp of each
+ActuatorState (the driver's time), never from /clock: the sim publishes /clock decimated (1 kHz), which
+under ``use_sim_time`` only stamps /diagnostics.  engine/state and actuator/state are ``run_node``'s hot
+subscriptions (ctamd_runtime.run.HotLane: taken without the executor, engine/state of a step first), and
+engine/state and actuator/state are taken as raw CDR and read in place (convert.EngineReader, StateReader;
+rclpy deserialises what does not match the driver's valve list), and the answer is one preallocated
+ActuatorCommand's bytes refilled in place (convert.Commands; ctamd_runtime.cdr).  Parameters: ctamd_driver.parameters.SCHEMA.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import SetBool, Trigger
 
 from ctamd_interfaces.msg import (ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState,
@@ -58,18 +65,24 @@ class DriverNode(Node):
         self._checker = ThreadPoolExecutor(1, thread_name_prefix='plan_check')
         self._checked: queue.SimpleQueue = queue.SimpleQueue()     # (request, CheckedAnswer) for the plan tick
         self.core: DriverCore | None = None
+        self.wire: convert.StateReader | None = None
         if g['valve_names']:
             self._make_core(g['valve_names'])
         self.engine: EngineInput | None = None
         self.loop = LoopTimer(time.monotonic())
         self.events_out = dict(events=0, events_out_of_limits=0)
+        self._stale_timeout = g['supervisor.stale_timeout_s']
+        self._last_state_at: float | None = None        # monotonic time of the last actuator state
 
         self.pub_cmd = self.create_publisher(ActuatorCommand, 'actuator/command', LOCKSTEP_QOS)
         self.pub_cs = self.create_publisher(ControllerState, 'controller_state', LOCKSTEP_QOS)
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(ActuatorState, 'actuator/state', self._on_state, LOCKSTEP_QOS)
-        self.create_subscription(EngineState, 'engine/state', self._on_engine, LOCKSTEP_QOS)
+        self.sub_state = self.create_subscription(ActuatorState, 'actuator/state', self._on_state_cdr, LOCKSTEP_QOS,
+                                                  raw=True)
+        self.engine_wire = convert.EngineReader()
+        self.sub_engine = self.create_subscription(EngineState, 'engine/state', self._on_engine_cdr, LOCKSTEP_QOS,
+                                                   raw=True)
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -89,6 +102,8 @@ class DriverNode(Node):
 
     def _make_core(self, names):
         self.core = DriverCore(names, self.suite, self.cfg)
+        self.commands = convert.Commands(names)
+        self.wire = convert.StateReader(names)
         self.plans.attach(self.core)
 
     def _drain_log(self):
@@ -99,8 +114,17 @@ class DriverNode(Node):
             self.core.supervisor.log.clear()
 
     # -- lock-step -----------------------------------------------------------------
+    def _on_state_cdr(self, data: bytes):
+        msg = self.wire.read(data) if self.wire is not None else None
+        self._on_state(msg if msg is not None else deserialize_message(data, ActuatorState))
+
     def _on_state(self, msg: ActuatorState):
         t_cb, now = time.perf_counter(), time.monotonic()
+        # The hot lane hands over states that waited while the process was stopped before the
+        # stale timer's turn: a gap longer than its timeout is checked first, as the timer would.
+        if self._last_state_at is not None and now - self._last_state_at > self._stale_timeout:
+            self._stale_tick()
+        self._last_state_at = now
         ls = self.lockstep
         act = ls.on_state(msg.step, msg.valve_names, convert.state_sizes(msg), self.pub_cmd.get_subscription_count)
         if self.core is None and ls.valve_names:
@@ -108,7 +132,9 @@ class DriverNode(Node):
         if act is Action.REJECT:
             self.get_logger().error(f'actuator state {msg.step} rejected: valve list/array sizes do not match '
                                     f'the {self.core.n} valves; answering 0 V', throttle_duration_sec=2.0)
-            self._answer(msg, np.zeros(self.core.n))
+            # with its valve names: a sim with other valves refuses it (an empty list would be its own order)
+            self._send(cmd := convert.command(msg.step, ls.valve_names, np.zeros(self.core.n), msg.header))
+            ls.answered(cmd)
         elif act is Action.RESEND:
             self._send(ls.last_command)
         elif act is Action.STEP:
@@ -129,7 +155,7 @@ class DriverNode(Node):
         self.pub_cmd.publish(cmd)
 
     def _answer(self, state_msg, v):
-        self._send(cmd := convert.command(state_msg.step, self.lockstep.valve_names, v, state_msg.header))
+        self._send(cmd := self.commands.answer(state_msg.step, state_msg.header, v))
         self.lockstep.answered(cmd)
 
     def _publish_event(self, e):
@@ -137,6 +163,10 @@ class DriverNode(Node):
         self.events_out['events'] += 1
         if not e.within_limits:           # logged by the core, throttled
             self.events_out['events_out_of_limits'] += 1
+
+    def _on_engine_cdr(self, data: bytes):
+        msg = self.engine_wire.read(data)
+        self._on_engine(msg if msg is not None else deserialize_message(data, EngineState))
 
     def _on_engine(self, msg: EngineState):
         eng = convert.engine_input(msg)
@@ -225,7 +255,7 @@ def _final_counters(node: DriverNode):
 
 def main(args=None):
     return run_node(DriverNode, name='driver', args=args, config_errors=(ValueError,), on_stop=_on_stop,
-                    on_exit=_final_counters)
+                    on_exit=_final_counters, hot=lambda node: [node.sub_engine, node.sub_state])
 
 
 if __name__ == '__main__':

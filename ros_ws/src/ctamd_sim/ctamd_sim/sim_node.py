@@ -6,7 +6,14 @@ the endpoints and forwards to them.
 
 QoS: actuator/state, actuator/command, engine/state and /clock are reliable and
 volatile (LOCKSTEP_QOS): a lost lock-step message would stall the loop until
-the re-publish, and a late joiner must not receive stale steps.  joint_states
+the re-publish, and a late joiner must not receive stale steps.  /clock goes
+out every ``clock_every`` steps (``clock.rate_hz``, :mod:`ctamd_sim.clock`).
+In lock_step mode engine/command and actuator/command are hot subscriptions of
+``run_node`` (taken without the executor, in that order, ctamd_runtime.run.HotLane;
+free_run keeps the executor for its fast timer).  The step-rate messages go out and come
+in as CDR bytes refilled or read in place (ctamd_runtime.cdr: rclpy's
+per-field conversion was most of the node's own time per step); a command of
+another layout (with valve names, another size) is deserialised by rclpy.  joint_states
 is best effort (viewers only); /diagnostics the default (reliable, depth 10).
 Timers use a steady clock, so ``use_sim_time`` set on this node (e.g. by a
 shared ``/**`` params file) cannot stall its own watchdog.
@@ -23,6 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
@@ -32,6 +40,7 @@ from ctamd_runtime.schema import model_overrides
 
 from . import config as simcfg
 from . import convert
+from .clock import clock_every
 from .engine_sim import EngineSim, load_suite
 from .lockstep import SERVER_PARAMS, LockStepServer, Outputs
 from .parameters import LIVE_ATTRIBUTES, NODE, SCHEMA
@@ -45,6 +54,7 @@ def declare_parameters(node) -> tuple[dict, dict, SuiteParams]:
     """Declare every parameter; return (this node's own settings, the EngineSim config, the model)."""
     p = declare_schema(node, SCHEMA)
     own = {q.name: p[q.name] for q in NODE}
+    own['clock.rate_hz'] = p['clock.rate_hz']
     return own, {k: p[k] for k in simcfg.BY_NAME}, load_suite(p['model_file'], model_overrides(p))
 
 
@@ -74,12 +84,15 @@ class SimNode(Node):
         self.pub_joint = self.create_publisher(JointState, 'joint_states', VIEWER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.server = LockStepServer(
-            sim, Outputs(self._pub_engine, self._pub_state, self._pub_joints),
-            **{name: own[name] for name in SERVER_PARAMS},
+            sim, Outputs(self._pub_engine, self._pub_state, self._pub_joints, self._pub_clock),
+            **{name: own[name] for name in SERVER_PARAMS}, clock_every=clock_every(sim.dt, own['clock.rate_hz']),
             subscriber_count=self.pub_state.get_subscription_count, clock=time.monotonic, log=self.get_logger())
         watch_parameters(self)
-        self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command, LOCKSTEP_QOS)
-        self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command, ENGINE_COMMAND_QOS)
+        self.cmd_wire = convert.CommandReader(sim.n_valves)
+        self.sub_cmd = self.create_subscription(ActuatorCommand, 'actuator/command', self._on_command_cdr,
+                                                LOCKSTEP_QOS, raw=True)
+        self.sub_engine_cmd = self.create_subscription(EngineCommand, 'engine/command', self._on_engine_command,
+                                                       ENGINE_COMMAND_QOS)
         self.create_service(SetFault, '~/set_fault', self._on_set_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -88,20 +101,29 @@ class SimNode(Node):
         self.server.start()
         self.get_logger().info(
             f'{self.server.mode}: {sim.n_valves} valves, dt {sim.dt * 1e6:g} µs × {sim.substeps} RK4 sub-steps, '
-            f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; '
+            f'drive {sim.drive_params.topology} {sim.drive_params.bus_voltage:g} V; /clock every '
+            f'{self.server.clock_every} steps; '
             f'waiting for actuator/command step 0')
 
     # outputs: LockStepServer decides what is published and when
     def _pub_engine(self, m):
-        self.pub_engine.publish(self.msgs.engine_state(m))
+        self.pub_engine.publish(self.msgs.engine_state_cdr(m))
 
     def _pub_state(self, m, watchdog_tripped):
-        st = self.msgs.actuator_state(m, watchdog_tripped)
-        self.pub_clock.publish(self.msgs.clock(m.step))
-        self.pub_state.publish(st)
+        self.pub_state.publish(self.msgs.actuator_state_cdr(m, watchdog_tripped))
+
+    def _pub_clock(self, k):
+        self.pub_clock.publish(self.msgs.clock(k))
 
     def _pub_joints(self, m):
         self.pub_joint.publish(self.msgs.joint_state(m))
+
+    def _on_command_cdr(self, data: bytes):
+        got = self.cmd_wire.read(data)
+        if got is None:
+            self._on_command(deserialize_message(data, ActuatorCommand))
+        else:
+            self.server.on_command(*got)
 
     def _on_command(self, msg):
         self.server.on_command(msg.step, convert.command_voltage(msg.voltage), msg.valve_names)
@@ -142,10 +164,16 @@ def _final_counters(node: SimNode):
     print(f'[sim] final: {node.server.summary()}', flush=True)
 
 
+def _hot(node: SimNode):
+    # engine/command first: a speed command that came before a step's command applies from that step,
+    # as with the executor.  free_run steps on its own fast timer (free_run_tick): the executor alone.
+    return [node.sub_engine_cmd, node.sub_cmd] if node.server.mode == 'lock_step' else []
+
+
 def main(args=None):
     lean = _lean_requested(sys.argv if args is None else args)
     return run_node(lambda: SimNode(start_parameter_services=not lean), name='sim', args=args,
-                    config_errors=(ParameterError,), on_exit=_final_counters)
+                    config_errors=(ParameterError,), on_exit=_final_counters, hot=_hot)
 
 
 if __name__ == '__main__':
