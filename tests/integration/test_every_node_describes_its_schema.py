@@ -32,6 +32,8 @@ START = {
     'speed_profile': ('ctamd_bringup', 'speed_profile', ['use_sim_time:=true']),
     'planner': ('ctamd_planner', 'planner', ['presolve:=false']),
     'driver': ('ctamd_driver', 'driver', []),
+    # no planner here: it would start its loop after planner_wait_s
+    'composed': ('ctamd_bringup', 'composed', ['planner_wait_s:=3600.0']),
 }
 
 

@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'engine = ctamd_bringup.engine:main',
+            'composed = ctamd_bringup.composed_node:main',
             'recorder = ctamd_bringup.recorder_node:main',
             'speed_profile = ctamd_bringup.profile_node:main',
             'analyze = ctamd_bringup.analyze:main',

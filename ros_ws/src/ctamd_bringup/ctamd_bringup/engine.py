@@ -1,6 +1,7 @@
 """``ros2 run ctamd_bringup engine``: the main job.
 
-Runs the whole suite (recorder, planner, sim, driver, speed profile) under the
+Runs the whole suite (recorder, planner, sim, driver, speed profile; with
+``--composed`` the composed engine in place of sim and driver) under the
 process supervisor with one engine YAML, records a bag, analyses it, and
 prints where the bag, CSV and plots are.  ``--compare`` runs the baseline
 trajectory too and compares the two runs.  Ctrl-C, SIGTERM or SIGHUP, once or
@@ -42,18 +43,20 @@ def _progress(log: Path, seen: int, echo) -> int:
 
 
 def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, params: Path,
-             timeout: float, echo=print, signals: StopSignals | None = None) -> tuple[str, Path]:
+             timeout: float, echo=print, signals: StopSignals | None = None,
+             composed: bool = False) -> tuple[str, Path]:
     """One supervised run; returns (outcome, bag path).
 
     ``signals``: the main job's StopSignals (a stop signal during the run ends it as
-    'interrupted'; none interrupts the stop of the nodes).
+    'interrupted'; none interrupts the stop of the nodes).  ``composed``: the composed
+    engine in place of the sim and the driver (suite_nodes).
     """
     signals = signals or StopSignals()
     run_dir.mkdir(parents=True, exist_ok=True)
     run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology,
                                   initial_rpm=SpeedProfile.load(profile).speed(0.0))
     bag = run_dir / 'bag'
-    nodes = suite_nodes(profile=profile, bag_path=bag)
+    nodes = suite_nodes(profile=profile, bag_path=bag, composed=composed)
     sup = Supervisor(nodes, run_params, log_dir=run_dir / 'logs', env=ros_env(), echo=echo)
     outcome = 'interrupted'
     t0 = time.monotonic()
@@ -100,6 +103,9 @@ def main(argv=None):
     ap.add_argument('--params', type=Path, help='engine YAML (default: ctamd_bringup/config/engine.yaml)')
     ap.add_argument('--out', type=Path, help='run folder (default: runs/<date-time>)')
     ap.add_argument('--timeout', type=float, default=1200.0, help='wall-time limit per run, s')
+    ap.add_argument('--composed', action='store_true',
+                    help='run the driver and the sim as one composed engine (one process, one loop, as fast '
+                         'as the machine allows) instead of the lock-step pair')
     a = ap.parse_args(argv)
     try:
         SpeedProfile.load(a.profile)
@@ -125,7 +131,7 @@ def _main(a, params, out: Path, signals: StopSignals) -> int:
     for method in methods:
         print(f'[engine] === {method} run: profile {a.profile} ===', flush=True)
         outcome, bag = run_once(out / method, profile=a.profile, method=method, topology=a.topology,
-                                params=Path(params), timeout=a.timeout, signals=signals)
+                                params=Path(params), timeout=a.timeout, signals=signals, composed=a.composed)
         if outcome == 'interrupted':
             print(f'[engine] interrupted; the bag so far is readable: {bag}')
             return signals.exit_code or 130

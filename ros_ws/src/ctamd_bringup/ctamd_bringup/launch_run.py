@@ -4,7 +4,7 @@
 file's OpaqueFunction only maps :func:`launch_run`'s NodeSpecs to launch_ros
 Nodes, so its logic is testable without launch.
 
-* ``record`` must be a boolean (``maybe`` is an error, not false).
+* ``record`` and ``composed`` must be booleans (``maybe`` is an error, not false).
 * The default bag is ``bags/run_<YYYYmmdd_HHMMSS>``, as documented.
 * The run's derived YAML is written to a temporary folder that is removed when
   the launch process exits (every node has read it at its start by then).
@@ -58,4 +58,5 @@ def launch_run(arg: dict[str, str]) -> LaunchRun:
                               method=arg.get('method') or None, topology=arg.get('topology') or None,
                               initial_rpm=initial)
     bag = (arg.get('bag') or default_bag()) if record else None
-    return LaunchRun(params, suite_nodes(profile=profile, bag_path=bag))
+    composed = parse_bool('composed', arg.get('composed', 'false'))
+    return LaunchRun(params, suite_nodes(profile=profile, bag_path=bag, composed=composed))

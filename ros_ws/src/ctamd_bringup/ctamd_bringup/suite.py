@@ -54,8 +54,12 @@ def _param_literal(v) -> str:
 
 
 def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
-                topics=RECORDED_TOPICS) -> list[NodeSpec]:
-    """Nodes in start order: recorder first (so it misses nothing), profile last."""
+                topics=RECORDED_TOPICS, composed: bool = False) -> list[NodeSpec]:
+    """Nodes in start order: recorder first (so it misses nothing), profile last.
+
+    ``composed``: the composed engine (the driver's control law and the sim in one process and
+    one loop, ctamd_bringup.composed_node) in place of the sim and driver pair in lock-step.
+    """
     nodes = []
     if bag_path:
         nodes.append(NodeSpec('recorder', 'ctamd_bringup', 'recorder', required=True,
@@ -66,10 +70,17 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
         # The engine starts once the planner has its speed grid solved (or cached),
         # so the first events already have plans.
         NodeSpec('planner', 'ctamd_planner', 'planner', required=False, ready_log=r'presolve done'),
-        # Lock-step starts only once the recorder listens too: no step is lost.
-        NodeSpec('sim', 'ctamd_sim', 'sim', parameters={'wait_for_subscribers': 2} if bag_path else {}),
-        NodeSpec('driver', 'ctamd_driver', 'driver', parameters={'wait_for_subscribers': 2} if bag_path else {}),
     ]
+    if composed:
+        # Its time runs only once the recorder listens: no step is lost.
+        nodes.append(NodeSpec('composed', 'ctamd_bringup', 'composed',
+                              parameters={'wait_for_subscribers': 1} if bag_path else {}))
+    else:
+        nodes += [
+            # Lock-step starts only once the recorder listens too: no step is lost.
+            NodeSpec('sim', 'ctamd_sim', 'sim', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+            NodeSpec('driver', 'ctamd_driver', 'driver', parameters={'wait_for_subscribers': 2} if bag_path else {}),
+        ]
     if profile:
         # The profile player exits when the profile ends: that ends the run.
         nodes.append(NodeSpec('speed_profile', 'ctamd_bringup', 'speed_profile', required=True,
@@ -78,9 +89,9 @@ def suite_nodes(*, profile: str | None = None, bag_path: str | None = None,
 
 
 def stop_order(nodes: list[NodeSpec]) -> list[NodeSpec]:
-    """The lock-step source (the sim) first, so nothing new is sent while the
-    others stop; the recorder last, so the bag gets everything sent."""
-    rank = {'sim': 0, 'recorder': 2}
+    """The lock-step source (the sim, or the composed engine) first, so nothing new is sent
+    while the others stop; the recorder last, so the bag gets everything sent."""
+    rank = {'sim': 0, 'composed': 0, 'recorder': 2}
     return sorted(reversed(nodes), key=lambda n: rank.get(n.name, 1))
 
 

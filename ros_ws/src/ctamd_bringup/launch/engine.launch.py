@@ -1,4 +1,4 @@
-"""ros2 launch ctamd_bringup engine.launch.py [profile:=...] [method:=...] [topology:=...] [record:=true]
+"""ros2 launch ctamd_bringup engine.launch.py [profile:=...] [method:=...] [topology:=...] [record:=true] [composed:=true]
 
 The same nodes, in the same order and with the same YAML, as the supervisor
 (`ctamd_bringup.engine`): both come from ctamd_bringup.suite.  The run's YAML is
@@ -19,6 +19,8 @@ ARGS = {
     'topology': ('', 'drive topology ("" = the YAML\'s): h_bridge | asymmetric_half_bridge | single_switch'),
     'record': ('false', 'record a bag with the suite recorder: true | false'),
     'bag': ('', 'bag folder when record:=true ("" = bags/run_<date-time>)'),
+    'composed': ('false', 'the composed engine (driver and sim in one process) instead of the lock-step pair: '
+                 'true | false'),
 }
 
 
