@@ -12,7 +12,7 @@ composed:
     # model.*: 20 optional keys, unset by default (listed in the README table)
     wait_for_subscribers: 0            # start the loop only once engine/state has this many subscribers (a recorder that must not miss a step) (0 … 64)
     planner_wait_s: 10.0               # at start, wall time to wait for the planner service before time runs without it (on cached plans only) [s] (0.0 … 3600.0)
-    hold_for_plans: true               # time stands while a plan request is in flight to an available planner, so a faster-than-real-time run uses the plans the lock-step pair would
+    hold_for_plans: 'uncovered'        # time stands while a plan request is in flight to an available planner and a valve kind has no covering plan for the engine speed (uncovered), while any is in flight (always: the plans a lock-step pair that never outruns the planner has), or never (one of 'uncovered', 'always', 'never')
     slice_steps: 200                   # steps per loop slice; between slices the node takes speed commands, plans and service calls [steps] (1 … 100000)
     clock_every: 20                    # publish /clock every N steps (1 kHz at 20 kHz; 0 = never) [steps] (0 … 1000000000)
     actuator_every: 1                  # publish actuator/state and actuator/command (the in-memory interface, for the bag's traces) every N steps (0 = never) [steps] (0 … 1000000000)

@@ -27,6 +27,7 @@ from ctamd_runtime.speed import MAX_SPEED_RPM, speed_command_error
 from ctamd_sim.faults import FAULT_NAMES, FAULT_NONE
 
 NS = 1_000_000_000
+HOLDS = ('uncovered', 'always', 'never')       # when time waits for the planner (waiting_for_plans)
 
 
 @dataclass(frozen=True)
@@ -153,11 +154,19 @@ class ComposedEngine:
         what = valve_name or 'every valve'
         return True, f'cleared faults of {what}' if code == FAULT_NONE else f'{FAULT_NAMES[code]} on {what}'
 
-    def waiting_for_plans(self, planner_available: bool) -> bool:
-        """True while the driver has a plan request in flight to an available planner: time waits
-        for it, as the lock-step pair's slow time effectively does (a faster-than-real-time loop
-        would otherwise run its events without plans, or on whichever plan came first)."""
-        return bool(planner_available and self.driver.policy.inflight)
+    def waiting_for_plans(self, planner_available: bool, hold: str = 'uncovered') -> bool:
+        """Whether time must wait for the planner (a loop many times faster than the lock-step pair,
+        whose slow time gives the planner a head start, would run its events without plans):
+        ``uncovered``, while a plan request is in flight and a valve kind has no covering plan for the
+        engine speed (its openings would be skipped); ``always``, while any request is in flight (the
+        plans a lock-step pair that never outruns the planner would have); ``never``."""
+        drv = self.driver
+        if hold not in HOLDS:
+            raise ValueError(f'hold must be one of {HOLDS}, got {hold!r}')
+        if hold == 'never' or not planner_available or not drv.policy.inflight:
+            return False
+        rpm = self.sim.engine_speed_rpm
+        return hold == 'always' or not all(drv.store.can_open(k, rpm) for k in set(drv.kinds))
 
     # -- the sim's /diagnostics (ctamd_sim.convert.diagnostics reads these of its server) -------
     mode = 'composed'

@@ -14,7 +14,7 @@ The loop runs in slices of ``slice_steps`` as fast as the machine allows: a guar
 re-triggers itself after each slice, so speed commands, plans, service calls and timers are
 taken between slices, on the one executor thread (no lock, no wait on DDS per step).  Time
 starts once ``wait_for_subscribers`` listen and the planner is there (or ``planner_wait_s`` has
-passed); with ``hold_for_plans`` it stands while a plan request is in flight.
+passed); ``hold_for_plans`` says when it stands for a plan request in flight.
 
 Parameters: :data:`ctamd_bringup.parameters.COMPOSED`, the driver's and the sim's own under
 ``driver.`` and ``sim.``; the engine YAML's ``driver:`` and ``sim:`` sections apply as they do to
@@ -122,7 +122,7 @@ class ComposedNode(Node):
         eng, g = self.engine, self.cfg
         if eng.step_index == 1:          # the first plan requests, made as the driver makes them after step 0
             self._plan_tick()
-        if g['hold_for_plans'] and eng.waiting_for_plans(bool(self.planner.service_is_ready())):
+        if eng.waiting_for_plans(bool(self.planner.service_is_ready()), g['hold_for_plans']):
             self._waiting = True         # the accepted plan (or the plan tick) triggers the loop again
             return
         n = 1 if eng.step_index == 0 else g['slice_steps']
@@ -146,7 +146,8 @@ class ComposedNode(Node):
         for e in rec.events:
             self.pub_ev.publish(drv.valve_event(e))
         if rec.controller is not None:
-            self.pub_cs.publish(drv.controller_state(rec.controller, msgs._stamp_of(k), k, self.names))
+            self.pub_cs.publish(drv.controller_state(rec.controller, simc.stamp(k * self.engine.dt_ns), k,
+                                                     self.names))
         if rec.joints:
             self.pub_joint.publish(msgs.joint_state(m))
 

@@ -77,8 +77,10 @@ COMPOSED = Schema('composed', (
           'recorder that must not miss a step)', lo=0, hi=64),
     Param('planner_wait_s', 10.0, 'at start, wall time to wait for the planner service before time runs '
           'without it (on cached plans only)', unit='s', lo=0.0, hi=3600.0),
-    Param('hold_for_plans', True, 'time stands while a plan request is in flight to an available planner, so '
-          'a faster-than-real-time run uses the plans the lock-step pair would'),
+    Param('hold_for_plans', 'uncovered', 'time stands while a plan request is in flight to an available planner '
+          'and a valve kind has no covering plan for the engine speed (uncovered), while any is in flight '
+          '(always: the plans a lock-step pair that never outruns the planner has), or never',
+          choices=('uncovered', 'always', 'never')),
     Param('slice_steps', 200, 'steps per loop slice; between slices the node takes speed commands, plans and '
           'service calls', unit='steps', lo=1, hi=100000),
     Param('clock_every', 20, 'publish /clock every N steps (1 kHz at 20 kHz; 0 = never)', unit='steps', lo=0,

@@ -130,9 +130,16 @@ def test_speed_commands_and_faults_are_checked_as_the_nodes_check_them(plans):
     assert not ok and 'nope' in msg
     ok, msg = eng.set_fault(NAMES[0], 1)
     assert ok and sim.fault_codes[0] == 1
-    assert not eng.waiting_for_plans(True)              # nothing asked yet
-    core.set_speed_command(2500.0)
-    assert core.plan_requests(0.0, True) and eng.waiting_for_plans(True) and not eng.waiting_for_plans(False)
+    assert not eng.waiting_for_plans(True, 'always')             # nothing asked yet
+    core.set_speed_command(7000.0)                               # above the plans' 6000 rpm: a request
+    assert core.plan_requests(0.0, True)
+    assert eng.waiting_for_plans(True, 'always') and not eng.waiting_for_plans(False, 'always')
+    assert not eng.waiting_for_plans(True, 'never')
+    assert not eng.waiting_for_plans(True, 'uncovered')          # the crank's 6000 rpm is covered
+    sim.crank.speed_rpm = 6500.0                                 # ... 6500 is not
+    assert sim.engine_speed_rpm == 6500.0 and eng.waiting_for_plans(True, 'uncovered')
+    with pytest.raises(ValueError):
+        eng.waiting_for_plans(True, 'sometimes')
 
 
 def test_driver_and_sim_must_drive_the_same_valves(plans):
