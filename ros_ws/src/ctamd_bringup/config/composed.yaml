@@ -1,5 +1,5 @@
 # composed parameters: every key with its default and what it means.
-# GENERATED from ctamd_bringup.parameters:COMPOSED by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
+# GENERATED from ctamd_bringup.composed_params:COMPOSED by `python -m ctamd_runtime.gen_params`: edit the schema, not this file.
 #   ros2 run ctamd_bringup composed --ros-args --params-file config/composed.yaml
 # use_sim_time, control_rate_hz, model_file and model.* are the suite-wide keys: the engine YAML
 # (ctamd_bringup/config/engine.yaml) sets them once for every node in its /** section.

@@ -16,7 +16,7 @@ taken between slices, on the one executor thread (no lock, no wait on DDS per st
 starts once ``wait_for_subscribers`` listen and the planner is there (or ``planner_wait_s`` has
 passed); ``hold_for_plans`` says when it stands for a plan request in flight.
 
-Parameters: :data:`ctamd_bringup.parameters.COMPOSED`, the driver's and the sim's own under
+Parameters: :data:`ctamd_bringup.composed_params.COMPOSED`, the driver's and the sim's own under
 ``driver.`` and ``sim.``; the engine YAML's ``driver:`` and ``sim:`` sections apply as they do to
 the separate nodes (a ``composed:`` section or ``-p driver.x:=...`` wins over them).
 """
@@ -52,7 +52,7 @@ from ctamd_sim.engine_sim import EngineSim
 from ctamd_sim.sim_node import VIEWER_QOS
 
 from .composed import ComposedEngine, Every
-from .parameters import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
+from .composed_params import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
 
 
 class ComposedNode(Node):

@@ -5,7 +5,7 @@ import yaml
 
 from ctamd_runtime.schema import SHARED, ConfigError
 
-from ctamd_bringup.parameters import (COMPOSED, DRIVER, DRIVER_LEFT_OUT, SIM, SIM_LEFT_OUT, from_params_files,
+from ctamd_bringup.composed_params import (COMPOSED, DRIVER, DRIVER_LEFT_OUT, SIM, SIM_LEFT_OUT, from_params_files,
                                       params_files, sub_config)
 
 

@@ -52,7 +52,7 @@ NODES: tuple[NodeParams, ...] = (
                'ros2 run ctamd_planner planner --ros-args --params-file config/planner.yaml'),
     NodeParams('driver', 'ctamd_driver.parameters:SCHEMA', 'ctamd_driver', 'config/driver.yaml',
                'ros2 run ctamd_driver driver --ros-args --params-file config/driver.yaml'),
-    NodeParams('composed', 'ctamd_bringup.parameters:COMPOSED', 'ctamd_bringup', 'config/composed.yaml',
+    NodeParams('composed', 'ctamd_bringup.composed_params:COMPOSED', 'ctamd_bringup', 'config/composed.yaml',
                'ros2 run ctamd_bringup composed --ros-args --params-file config/composed.yaml'),
 )
 
