@@ -90,3 +90,18 @@ def test_every_node_is_named_like_its_executable_and_its_engine_yaml_section():
     assert [(n.name, n.executable) for n in nodes] == [(n.name, n.name) for n in nodes]
     sections = set(yaml.safe_load(BASE.read_text())) - {'/**'}
     assert sections <= {n.name for n in nodes}, sections
+
+
+def test_composed_true_starts_the_composed_engine_in_place_of_sim_and_driver(monkeypatch):
+    from ctamd_bringup.suite import stop_order
+    nodes = _load_launch(monkeypatch, {'params': str(BASE), 'profile': '1500:0.1', 'record': 'true',
+                                       'bag': '/tmp/x', 'composed': 'true'})
+    expected = suite_nodes(profile='1500:0.1', bag_path='/tmp/x', composed=True)
+    assert [(n.kwargs['executable'], n.kwargs['parameters'][1]) for n in nodes] == \
+        [(s.executable, s.parameters) for s in expected]
+    assert [s.name for s in expected] == ['recorder', 'planner', 'composed', 'speed_profile']
+    assert expected[2].parameters == {'wait_for_subscribers': 1}          # the recorder must not miss a step
+    assert [s.name for s in stop_order(expected)][0] == 'composed'        # the source of every step stops first
+    assert [s.name for s in stop_order(expected)][-1] == 'recorder'
+    # the composed node reads the YAML's driver: and sim: sections itself
+    assert {'driver', 'sim'} <= set(yaml.safe_load(BASE.read_text()))
