@@ -10,7 +10,7 @@ composed:
     control_rate_hz: 20000.0           # control (lock-step) rate of the suite [Hz] (1.0 … 1000000.0)
     model_file: ''                     # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
     # model.*: 20 optional keys, unset by default (listed in the README table)
-    wait_for_subscribers: 0            # start the loop only once engine/state has this many subscribers (a recorder that must not miss a step) (0 … 64)
+    wait_for_subscribers: 0            # start the loop only once each reliable output (engine/state, valve_events, the actuator topics, controller_state) has this many subscribers (a recorder that must not miss a step) (0 … 64)
     planner_wait_s: 10.0               # at start, wall time to wait for the planner service before time runs without it (on cached plans only) [s] (0.0 … 3600.0)
     hold_for_plans: 'uncovered'        # time stands while a plan request is in flight to an available planner and a valve kind has no covering plan for the engine speed (uncovered), while any is in flight (always: the plans a lock-step pair that never outruns the planner has), or never (one of 'uncovered', 'always', 'never')
     slice_steps: 200                   # steps per loop slice; between slices the node takes speed commands, plans and service calls [steps] (1 … 100000)

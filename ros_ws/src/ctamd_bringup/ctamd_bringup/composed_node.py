@@ -13,7 +13,7 @@ Client      planner/plan_trajectory, as the driver node asks it (ctamd_driver's 
 The loop runs in slices of ``slice_steps`` as fast as the machine allows: a guard condition
 re-triggers itself after each slice, so speed commands, plans, service calls and timers are
 taken between slices, on the one executor thread (no lock, no wait on DDS per step).  Time
-starts once ``wait_for_subscribers`` listen and the planner is there (or ``planner_wait_s`` has
+starts once ``wait_for_subscribers`` listen to each reliable output and the planner is there (or ``planner_wait_s`` has
 passed); ``hold_for_plans`` says when it stands for a plan request in flight.
 
 Parameters: :data:`ctamd_bringup.composed_params.COMPOSED`, the driver's and the sim's own under
@@ -90,6 +90,8 @@ class ComposedNode(Node):
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_joint = self.create_publisher(JointState, 'joint_states', VIEWER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator else []) \
+            + ([self.pub_cs] if every.controller else [])
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -109,7 +111,8 @@ class ComposedNode(Node):
     # -- the loop ---------------------------------------------------------------------
     def _start_tick(self):
         g = self.cfg
-        if self.pub_engine.get_subscription_count() < g['wait_for_subscribers']:
+        # every reliable output: a recorder matches its topics one by one, and none may miss step 0
+        if min(p.get_subscription_count() for p in self._recorded) < g['wait_for_subscribers']:
             return
         if not self.planner.service_is_ready() and time.monotonic() - self.t_up < g['planner_wait_s']:
             return

@@ -42,8 +42,9 @@ SECTIONS = (('driver', DRIVER, DRIVER_LEFT_OUT), ('sim', SIM, SIM_LEFT_OUT))
 
 COMPOSED = Schema('composed', (
     SHARED,              # it publishes /clock itself: use_sim_time is ignored
-    Param('wait_for_subscribers', 0, 'start the loop only once engine/state has this many subscribers (a '
-          'recorder that must not miss a step)', lo=0, hi=64),
+    Param('wait_for_subscribers', 0, 'start the loop only once each reliable output (engine/state, valve_events, '
+          'the actuator topics, controller_state) has this many subscribers (a recorder that must not miss a '
+          'step)', lo=0, hi=64),
     Param('planner_wait_s', 10.0, 'at start, wall time to wait for the planner service before time runs '
           'without it (on cached plans only)', unit='s', lo=0.0, hi=3600.0),
     Param('hold_for_plans', 'uncovered', 'time stands while a plan request is in flight to an available planner '
