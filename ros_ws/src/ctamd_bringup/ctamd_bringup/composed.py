@@ -11,8 +11,8 @@ the lock-step pair computes over topics (ctamd_sim/lockstep.py, ctamd_driver/loc
 
 where ``seen(m)`` is the measurement as the driver gets it from ActuatorState (its time is the
 header stamp k·dt_ns in whole nanoseconds, not k·dt) and ``engine`` the last engine/state the
-sim published (every ``engine_state_every`` steps), passed through the driver's own
-conversion.  Same cores, same inputs, so the same per-event metrics.
+sim published (every ``engine_state_every`` steps), both through the driver node's own
+conversions.  Same cores, same inputs, so the same per-event metrics.
 
 :meth:`ComposedEngine.advance` runs n steps and returns what is due for publishing (a
 :class:`Slice`), decimated as the separate nodes decimate their topics.  Plans come from the
@@ -62,17 +62,11 @@ class Slice:
     log: list
 
 
-def stamp_seconds(k: int, dt_ns: int) -> float:
-    """Step k's time as the driver reads it from a header stamp (ctamd_driver.convert.seconds)."""
-    sec, ns = divmod(k * dt_ns, NS)
-    return sec + ns * 1e-9
-
-
 class ComposedEngine:
     """DriverCore and EngineSim in one loop; ``advance(n)`` steps both n times."""
 
     def __init__(self, driver, sim, every: Every = Every(), max_speed_rpm: float = MAX_SPEED_RPM):
-        from ctamd_driver.convert import engine_input     # the driver node's own conversion of engine/state
+        from ctamd_driver.convert import engine_input, measurement   # the driver node's own conversions
         from ctamd_driver.driver_core import EngineInput
         if list(driver.names) != list(sim.valve_names):
             raise ValueError(f'driver valves {driver.names} differ from the sim\'s {list(sim.valve_names)}')
@@ -81,7 +75,7 @@ class ComposedEngine:
         self.dt_ns = int(round(sim.dt * 1e9))
         if abs(self.dt_ns - sim.dt * 1e9) > 1e-6 * sim.dt * 1e9:
             raise ValueError(f'control_dt {sim.dt} s is not a whole number of nanoseconds')
-        self._engine_input = engine_input
+        self._engine_input, self._measurement = engine_input, measurement
         self._no_engine = EngineInput(0.0, 0.0, 0, None)    # the driver node's NO_ENGINE (no engine state yet)
         self.engine = None                  # the last engine state the driver got (None: none yet)
         self.counters = dict(steps=0, clamped_voltages=0, rejected_engine_commands=0, events=0)
@@ -91,11 +85,15 @@ class ComposedEngine:
         return self.sim.step_index
 
     def seen(self, m):
-        """Measurement ``m`` as the driver node hands it to DriverCore (ctamd_driver.convert.measurement)."""
-        return SimpleNamespace(step=m.step, time=stamp_seconds(m.step, self.dt_ns), theta_m=m.theta_m,
-                               current=m.current, voltage=m.voltage, seated=m.seated, at_stop=m.at_stop,
-                               fault=m.fault, last_impact_velocity=m.last_impact_velocity,
-                               impact_count=m.impact_count)
+        """Measurement ``m`` as the driver node hands it to DriverCore: through the driver's own
+        conversion of an ActuatorState (ctamd_driver.convert.measurement), whose header stamp is
+        the sim's k·dt_ns."""
+        sec, ns = divmod(m.step * self.dt_ns, NS)
+        msg = SimpleNamespace(step=m.step, header=SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=ns)),
+                              theta_m=m.theta_m, current=m.current, voltage=m.voltage, seated=m.seated,
+                              at_stop=m.at_stop, fault=m.fault, last_impact_velocity=m.last_impact_velocity,
+                              impact_count=m.impact_count)
+        return self._measurement(msg, self.driver.n)
 
     def advance(self, n: int, now: float | None = None) -> Slice:
         """Run n steps; ``now`` (wall clock) is the driver's heartbeat.  Returns what to publish."""

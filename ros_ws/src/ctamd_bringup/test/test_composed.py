@@ -19,7 +19,7 @@ from ctamd_driver.plans import Plan  # noqa: E402
 from ctamd_sim import EngineSim  # noqa: E402
 from ctamd_testing import plans as plan_fixtures  # noqa: E402
 
-from ctamd_bringup.composed import ComposedEngine, Every, stamp_seconds  # noqa: E402
+from ctamd_bringup.composed import ComposedEngine, Every  # noqa: E402
 
 RPM = 6000.0
 NAMES = ['cyl1_intake_a', 'cyl1_exhaust_a', 'cyl3_intake_b', 'cyl4_exhaust_b']
@@ -114,11 +114,13 @@ def test_outputs_are_decimated_as_the_separate_nodes_publish(plans):
     assert eng.step_index == 200 and eng.counters['steps'] == 200
 
 
-def test_the_driver_reads_the_header_stamp_time():
-    # k·dt_ns in whole nanoseconds, as the driver's seconds(header.stamp) reads it
-    assert stamp_seconds(3, 50_000) == 150_000 * 1e-9
-    assert stamp_seconds(20_001, 50_000) == 1 + 50_000 * 1e-9
-    assert stamp_seconds(19, 50_000) != 19 * (1 / 20000.0)       # why it is not the sim's k·dt
+def test_the_driver_reads_the_header_stamp_time(plans):
+    # k·dt_ns in whole nanoseconds, as the driver reads its header stamp: not the sim's k·dt
+    core, sim = make_pair(plans)
+    eng = ComposedEngine(core, sim)
+    eng.advance(19)
+    m = sim.measurement
+    assert eng.seen(m).time == 950_000 * 1e-9 != m.time
 
 
 def test_speed_commands_and_faults_are_checked_as_the_nodes_check_them(plans):
