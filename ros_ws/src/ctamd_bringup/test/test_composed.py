@@ -1,8 +1,8 @@
 """ComposedEngine against the lock-step pair's computation, step by step (plain pytest, no DDS).
 
 The reference loop is what the separate sim and driver nodes compute over topics: every state
-goes through the sim's ActuatorState/EngineState messages and the driver's conversions, every
-answer through an ActuatorCommand, in the lock-step order (engine/state k, actuator/state k,
+goes through the sim's ActuatorState/EngineState messages, serialised and read back, and the
+driver's conversions, every answer through an ActuatorCommand, in the lock-step order (engine/state k, actuator/state k,
 the command answering k, then k -> k+1).  The composed engine must give the same voltages at
 every step and the same per-event metrics, bit for bit.
 """
@@ -47,10 +47,18 @@ def make_pair(plans):
 
 
 def lockstep_reference(plans, steps, engine_every=1):
-    """The separate nodes' computation, through their message conversions."""
+    """The separate nodes' computation, through their message conversions and the wire: each message
+    is serialised and read back, as DDS hands it to the other node (a preallocated message the sender
+    refills in place must not reach the receiver's state as the same buffer)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
     from ctamd_driver import convert as drv
     from ctamd_driver.driver_core import EngineInput
+    from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, EngineState
     from ctamd_sim import convert as simc
+
+    def wire(msg, kind):
+        return deserialize_message(serialize_message(msg), kind)
     no_engine = EngineInput(0.0, 0.0, 0, None)        # the driver node's NO_ENGINE
     core, sim = make_pair(plans)
     dt_ns = int(round(sim.dt * 1e9))
@@ -59,10 +67,10 @@ def lockstep_reference(plans, steps, engine_every=1):
     m, engine, volts, events = sim.measurement, None, [], []
     for _ in range(steps):
         if m.step % engine_every == 0:                         # the sim: engine/state first, then the state
-            engine = drv.engine_input(msgs.engine_state(m)) or engine
-        st = msgs.actuator_state(m, False)
+            engine = drv.engine_input(wire(msgs.engine_state(m), EngineState)) or engine
+        st = wire(msgs.actuator_state(m, False), ActuatorState)
         v = core.step(drv.measurement(st, core.n), engine or no_engine)      # the driver's callback
-        cmd = drv.command(st.step, names, v, st.header)
+        cmd = wire(drv.command(st.step, names, v, st.header), ActuatorCommand)
         volts.append(np.array(cmd.voltage))
         events += core.pop_events()
         m = sim.step(simc.command_voltage(cmd.voltage))        # the sim's command callback
