@@ -64,11 +64,11 @@ composed:
       landing_allowance_s: 0.001       # time budgeted for bounce and latch after a plan's end (dwell check) [s] (0.0 … 0.1)
       start_enabled: true              # run valve events from the start
       plans:
-        deadband_rpm: 2.0              # re-plan unless a plan made for [speed, speed + deadband] is kept; the deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2) [rpm] (≥ 0.0)
+        deadband_rpm: 2.0              # re-plan unless the plan used at the speed was made for [speed, speed + deadband]; the deadband is the larger of this and plans.deadband_frac of the speed (asked for at speed + deadband/2); a provisional plan there is asked for again (plans.retry_min .. retry_max back-off) until its exact plan replaces it [rpm] (≥ 0.0)
         deadband_frac: 0.0005          # ... or this fraction of it (0.05 %: a plan made for a speed that much above costs < 1 % more ohmic loss than the exact one, docs/nodes.md) (0.0 … 1.0)
         request_timeout: 60.0          # a plan request without answer fails after (wall clock) [s] (≥ 0.001)
-        retry_min: 0.5                 # first retry after a failed request [s] (≥ 0.001)
-        retry_max: 8.0                 # longest retry backoff [s] (≥ 0.001)
+        retry_min: 0.5                 # first retry after a failed request (or a provisional answer) [s] (≥ 0.001)
+        retry_max: 8.0                 # longest retry backoff (doubling from plans.retry_min) [s] (≥ 0.001)
         prefetch_rpm: [6000.0]         # speeds to request at start (a covering plan early) [rpm] (≥ 1.0)
         max_samples: 20000             # a planner answer with more samples per channel is rejected unread (1 s at 20 kHz; a transition takes a few ms) [samples] (≥ 3)
         require_digest_match: true     # reject plans made with another model or without a digest
