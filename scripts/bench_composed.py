@@ -10,7 +10,9 @@ planner's Nelder–Mead plans at 6000 rpm, warm):
 - ComposedEngine.advance: the same loop as the lock-step pair computes it (the driver's view of
   each state, the engine state, the decimated outputs);
 - the composed node's publishing of what advance returned (rclpy messages filled and
-  published, nobody subscribed), at the default decimations (actuator topics every step).
+  published, nobody subscribed), at the default decimations (actuator topics every step);
+- ComposedEngine.advance with engine/state and /clock every 20 steps and no actuator traces: the
+  19 steps between run in the compiled loop (Python per event only).
 
 Also the real-time factor each gives (simulated s per CPU s).  Run after
 ``source scripts/env.sh``.
@@ -67,6 +69,11 @@ def main():
     eng.advance(400)
     t_adv = [_cpu(eng.advance, a.steps) for _ in range(a.repeats)]
 
+    from ctamd_bringup.composed import Every
+    fast = ComposedEngine(*_pair(a.rpm), every=Every(actuator=0, engine=20, joints=0, controller=0, clock=20))
+    fast.advance(400)
+    t_fast = [_cpu(fast.advance, a.steps) for _ in range(a.repeats)]
+
     import rclpy
     from ctamd_runtime.network import isolate
     isolate(os.environ)
@@ -87,7 +94,8 @@ def main():
     dt = sim.dt
     print(f'16 valves, {a.rpm:g} rpm, {a.steps} steps x {a.repeats} (medians, CPU time per step)')
     for name, ts in (('bare loop (core.step + sim.step)', t_bare), ('ComposedEngine.advance', t_adv),
-                     ('node publishing (default decimations)', t_pub)):
+                     ('node publishing (default decimations)', t_pub),
+                     ('advance, engine/clock every 20, no traces', t_fast)):
         med = statistics.median(ts)
         print(f'  {name:<40} {med * 1e6:8.1f} us  ({dt / med:6.3f}x real time alone)')
     total = statistics.median(t_adv) + statistics.median(t_pub)

@@ -15,6 +15,7 @@ composed:
     hold_for_plans: 'uncovered'        # time stands while a plan request is in flight to an available planner and a valve kind has no covering plan for the engine speed (uncovered), while any is in flight (always: the plans a lock-step pair that never outruns the planner has), or never (one of 'uncovered', 'always', 'never')
     slice_steps: 200                   # steps per loop slice; between slices the node takes speed commands, plans and service calls [steps] (1 … 100000)
     clock_every: 20                    # publish /clock every N steps (1 kHz at 20 kHz; 0 = never) [steps] (0 … 1000000000)
+    compiled_loop: true                # run the stretches of steps with nothing to publish in the compiled multi-step loop (ctamd_bringup.composed_loop; with the default decimations every step publishes, so none)
     actuator_every: 1                  # publish actuator/state and actuator/command (the in-memory interface, for the bag's traces) every N steps (0 = never) [steps] (0 … 1000000000)
     driver:
       plan_method: ''                  # planner method to request ('' = the planner's default) (one of '', 'nelder_mead', 'reference', 'baseline')

@@ -15,11 +15,16 @@ sim published (every ``engine_state_every`` steps), both through the driver node
 conversions.  Same cores, same inputs, so the same per-event metrics.
 
 :meth:`ComposedEngine.advance` runs n steps and returns what is due for publishing (a
-:class:`Slice`), decimated as the separate nodes decimate their topics.  Plans come from the
+:class:`Slice`), decimated as the separate nodes decimate their topics.  Stretches of steps with
+nothing to publish run in the compiled :class:`ctamd_bringup.composed_loop.ComposedLoop`
+(the plain loop ``v = driver.step(m); m = sim.step(v)``, both halves compiled, Python per event
+only), the driver then reading the crank from the measurement itself: at a held speed the same
+as the last engine/state extrapolated, to rounding.  Plans come from the
 planner through the node (ctamd_driver's PlanClient) into ``engine.driver`` between slices.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -65,7 +70,8 @@ class Slice:
 class ComposedEngine:
     """DriverCore and EngineSim in one loop; ``advance(n)`` steps both n times."""
 
-    def __init__(self, driver, sim, every: Every = Every(), max_speed_rpm: float = MAX_SPEED_RPM):
+    def __init__(self, driver, sim, every: Every = Every(), max_speed_rpm: float = MAX_SPEED_RPM,
+                 compiled: bool = True):
         from ctamd_driver.convert import engine_input, measurement   # the driver node's own conversions
         from ctamd_driver.driver_core import EngineInput
         if list(driver.names) != list(sim.valve_names):
@@ -79,6 +85,10 @@ class ComposedEngine:
         self._no_engine = EngineInput(0.0, 0.0, 0, None)    # the driver node's NO_ENGINE (no engine state yet)
         self.engine = None                  # the last engine state the driver got (None: none yet)
         self.counters = dict(steps=0, clamped_voltages=0, rejected_engine_commands=0, events=0)
+        self.loop = None
+        if compiled:
+            from .composed_loop import ComposedLoop
+            self.loop = ComposedLoop(driver, sim)
 
     @property
     def step_index(self) -> int:
@@ -96,41 +106,69 @@ class ComposedEngine:
         return self._measurement(msg, self.driver.n)
 
     def advance(self, n: int, now: float | None = None) -> Slice:
-        """Run n steps; ``now`` (wall clock) is the driver's heartbeat.  Returns what to publish."""
-        sim, drv, ev = self.sim, self.driver, self.every
+        """Run n steps; ``now`` (wall clock) is the driver's heartbeat.  Returns what to publish.
+
+        A stretch of steps with nothing to publish runs in the compiled loop (when there is one and
+        it is usable), which returns after a step that finished a transition, so each event is
+        published with its step; the other steps run one by one as the lock-step pair computes them.
+        """
+        sim, drv = self.sim, self.driver
         out = []
         before = sim.counters['clamped_commands']
-        m = sim.measurement
-        for _ in range(int(n)):
-            k = m.step
-            rec = None
-            if ev.engine and k % ev.engine == 0:
-                self.engine = self._engine_input(m) or self.engine    # NaN/negative: the last one kept
-                rec = StepOut(k, m, engine=True)
-            v = drv.step(self.seen(m), self.engine or self._no_engine, now=now)
-            due_a = ev.actuator and k % ev.actuator == 0
-            due_c = ev.clock and k % ev.clock == 0
-            due_j = ev.joints and k % ev.joints == 0
-            due_cs = ev.controller and k % ev.controller == 0 and drv.state
-            events = drv.pop_events() if drv.events else None
-            if due_a or due_c or due_j or due_cs or events or rec is not None:
-                rec = rec or StepOut(k, m)
-                rec.clock, rec.actuator, rec.joints = bool(due_c), bool(due_a), bool(due_j)
-                if due_a:
-                    rec.voltage = v
-                if due_cs:
-                    rec.controller = drv.controller_state()
-                if events:
-                    rec.events = events
+        k, end = sim.step_index, sim.step_index + int(n)
+        while k < end:
+            quiet = self._quiet(k, end) if self.loop is not None else 0
+            if quiet >= 2 and self.loop.usable():
+                self.loop.advance(quiet, stop_on_events=True)
+                if drv.events:                  # finished in the loop's last step
+                    events = drv.pop_events()
+                    out.append(StepOut(sim.step_index - 1, sim.measurement, events=events))
                     self.counters['events'] += len(events)
-                out.append(rec)
-            m = sim.step(v)
+            else:
+                self._step(out, now)
+            k = sim.step_index
         self.counters['steps'] += int(n)
         self.counters['clamped_voltages'] += sim.counters['clamped_commands'] - before
         log = list(drv.log)
         drv.log.clear()
         drv.supervisor.log.clear()
         return Slice(out, log)
+
+    def _quiet(self, k: int, end: int) -> int:
+        """Steps from k on (before ``end``) at which nothing is due for publishing."""
+        nxt = end
+        for d in dataclasses.astuple(self.every):
+            if d:
+                nxt = min(nxt, -(-k // d) * d)
+        return nxt - k
+
+    def _step(self, out: list, now):
+        """One step of the lock-step pair's computation, and what it has to publish."""
+        sim, drv, ev = self.sim, self.driver, self.every
+        m = sim.measurement
+        k = m.step
+        rec = None
+        if ev.engine and k % ev.engine == 0:
+            self.engine = self._engine_input(m) or self.engine    # NaN/negative: the last one kept
+            rec = StepOut(k, m, engine=True)
+        v = drv.step(self.seen(m), self.engine or self._no_engine, now=now)
+        due_a = ev.actuator and k % ev.actuator == 0
+        due_c = ev.clock and k % ev.clock == 0
+        due_j = ev.joints and k % ev.joints == 0
+        due_cs = ev.controller and k % ev.controller == 0 and drv.state
+        events = drv.pop_events() if drv.events else None
+        if due_a or due_c or due_j or due_cs or events or rec is not None:
+            rec = rec or StepOut(k, m)
+            rec.clock, rec.actuator, rec.joints = bool(due_c), bool(due_a), bool(due_j)
+            if due_a:
+                rec.voltage = v
+            if due_cs:
+                rec.controller = drv.controller_state()
+            if events:
+                rec.events = events
+                self.counters['events'] += len(events)
+            out.append(rec)
+        sim.step(v)
 
     # -- the slower interfaces ------------------------------------------------------------
     def command_speed(self, rpm: float) -> str:

@@ -12,7 +12,9 @@ Client      planner/plan_trajectory, as the driver node asks it (ctamd_driver's 
 
 The loop runs in slices of ``slice_steps`` as fast as the machine allows: a guard condition
 re-triggers itself after each slice, so speed commands, plans, service calls and timers are
-taken between slices, on the one executor thread (no lock, no wait on DDS per step).  Time
+taken between slices, on the one executor thread (no lock, no wait on DDS per step; after each
+slice it waits until every subscriber has acknowledged the slice's messages, so a slower recorder
+slows time down instead of losing messages).  Time
 starts once ``wait_for_subscribers`` listen to each reliable output and the planner is there (or ``planner_wait_s`` has
 passed); ``hold_for_plans`` says when it stands for a plan request in flight.
 
@@ -30,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -52,6 +55,8 @@ from ctamd_sim.engine_sim import EngineSim
 from ctamd_sim.sim_node import VIEWER_QOS
 
 from .composed import ComposedEngine, Every
+
+ACK_TIMEOUT = Duration(seconds=2.0)     # per slice, for a subscriber's acknowledgement
 from .composed_params import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
 
 
@@ -70,7 +75,8 @@ class ComposedNode(Node):
         core = DriverCore(sim.valve_names, sim.suite, DriverConfig.from_params(d))
         every = Every(actuator=g['actuator_every'], engine=s['engine_state_every'], joints=s['joint_states_every'],
                       controller=d['controller_state_decimation'], clock=g['clock_every'])
-        self.engine = eng = ComposedEngine(core, sim, every, max_speed_rpm=s['max_speed_rpm'])
+        self.engine = eng = ComposedEngine(core, sim, every, max_speed_rpm=s['max_speed_rpm'],
+                                           compiled=g['compiled_loop'])
         self.names = list(sim.valve_names)
         self.plans = PlanClient(self.get_logger(), d['plan_method'], d['control_rate_hz'],
                                 d['exhaust_gas_force_peak'], d['exhaust_gas_force_decay'], d['plans.max_samples'])
@@ -134,7 +140,18 @@ class ComposedNode(Node):
             self._publish(rec)
         for line in sl.log:
             self.get_logger().warning(line)
+        self._acked()
         self._loop.trigger()
+
+    def _acked(self):
+        # Once per slice (not per step): every subscriber has this slice, so a slower reader (the
+        # recorder) makes time wait instead of the writers' 2000-message history overwriting what it has
+        # not received yet.
+        for p in self._recorded:
+            if not p.wait_for_all_acked(ACK_TIMEOUT):
+                self.get_logger().warning(f'{p.topic_name}: a subscriber has not acknowledged the last slice '
+                                          f'within {ACK_TIMEOUT.nanoseconds * 1e-9:g} s; going on',
+                                          throttle_duration_sec=10.0)
 
     def _publish(self, rec):
         m, k, msgs = rec.measurement, rec.step, self.sim_msgs

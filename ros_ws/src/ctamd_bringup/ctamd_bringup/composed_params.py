@@ -55,6 +55,8 @@ COMPOSED = Schema('composed', (
           'service calls', unit='steps', lo=1, hi=100000),
     Param('clock_every', 20, 'publish /clock every N steps (1 kHz at 20 kHz; 0 = never)', unit='steps', lo=0,
           hi=10 ** 9),
+    Param('compiled_loop', True, 'run the stretches of steps with nothing to publish in the compiled multi-step '
+          'loop (ctamd_bringup.composed_loop; with the default decimations every step publishes, so none)'),
     Param('actuator_every', 1, 'publish actuator/state and actuator/command (the in-memory interface, for the '
           "bag's traces) every N steps (0 = never)", unit='steps', lo=0, hi=10 ** 9),
     *(section(schema, name, out) for name, schema, out in SECTIONS),

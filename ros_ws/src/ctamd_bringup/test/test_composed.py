@@ -77,9 +77,9 @@ def lockstep_reference(plans, steps, engine_every=1):
     return volts, events, sim
 
 
-def composed_run(plans, steps, every, slices=(1, 7, 250)):
+def composed_run(plans, steps, every, slices=(1, 7, 250), compiled=True):
     core, sim = make_pair(plans)
-    eng = ComposedEngine(core, sim, every)
+    eng = ComposedEngine(core, sim, every, compiled=compiled)
     volts, events, outs, i = [], [], [], 0
     while eng.step_index < steps:                      # uneven slices: a slice boundary changes nothing
         n = min(slices[i % len(slices)], steps - eng.step_index)
@@ -156,3 +156,30 @@ def test_driver_and_sim_must_drive_the_same_valves(plans):
     core, _ = make_pair(plans)
     with pytest.raises(ValueError, match='differ'):
         ComposedEngine(core, EngineSim({'valves.names': NAMES[:2]}))
+
+
+def test_quiet_stretches_run_in_the_compiled_loop_with_the_same_events(plans):
+    """Nothing published but engine/state every 50 steps and /clock every 100: the steps between run
+    in the compiled loop, which stops after each finished transition, so every event comes with its
+    own step; the per-event metrics are the step-by-step computation's (to 1e-9)."""
+    every = Every(actuator=0, engine=50, joints=0, controller=0, clock=100)
+    _, ref, ref_outs, ref_eng = composed_run(plans, STEPS, every, compiled=False)
+    _, got, outs, eng = composed_run(plans, STEPS, every)
+    if not eng.loop.usable():
+        pytest.skip('no compiled loop here (numba not installed)')
+    assert eng.loop.compiled_steps > STEPS // 2 and ref_eng.loop is None
+    assert len(got) == len(ref) >= 2 * len(NAMES)
+    for a, b in zip(got, ref):
+        da, db = dataclasses.asdict(a), dataclasses.asdict(b)
+        for f, x in da.items():
+            y = db[f]
+            if isinstance(x, float):
+                assert x == pytest.approx(y, rel=1e-9, abs=1e-12, nan_ok=True), (a.valve_name, f)
+            else:
+                assert x == y, (a.valve_name, f)
+    # each event published at the step it finished in, as step by step
+    assert [(r.step, [e.valve_name for e in r.events]) for r in outs if r.events] == \
+        [(r.step, [e.valve_name for e in r.events]) for r in ref_outs if r.events]
+    assert [r.step for r in outs if r.engine] == list(range(0, STEPS, 50))
+    assert [r.step for r in outs if r.clock] == list(range(0, STEPS, 100))
+    assert eng.step_index == STEPS
