@@ -15,3 +15,11 @@ recorder:
     flush_interval_s: 1.0                   # wall time between flushes to disk [s] (0.001 … 3600.0)
     discovery_period_s: 0.05                # wall time between looks for new publishers [s] (0.001 … 60.0)
     depth: 2000                             # subscription queue depth (keeps bursts lossless) (1 … 1000000)
+    windowed: false                         # record window_topics at full rate only in windows, decimated elsewhere (false: every topic at full rate)
+    window_topics: ['actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state']  # the full-rate topics that windowed recording thins out
+    window_every_n_events: 500              # a window around every Nth valve event (0 = none) (0 … 1000000000)
+    window_pre_s: 0.005                     # a window starts this long before its valve leaves its contact [s] (0.0 … 10.0)
+    window_post_s: 0.005                    # a window ends this long after its valve lands [s] (0.0 … 10.0)
+    window_times: ''                        # fixed windows too: comma-separated START-END in simulated s, e.g. '10-10.5,300-301'
+    decimate_period_s: 0.01                 # outside windows one message per topic per this simulated time (0 = none) [s] (0.0 … 3600.0)
+    window_delay_s: 0.1                     # simulated time a message waits for the events that may window it [s] (0.0001 … 10.0)

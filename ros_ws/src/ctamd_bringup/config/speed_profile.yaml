@@ -11,5 +11,6 @@ speed_profile:
     model_file: ''            # engine model: a ctamd_model YAML or a ROS params file with a /** `model` section ('' = ctamd_model's config/actuator.yaml)
     # model.*: 20 optional keys, unset by default (listed in the README table)
     profile: '3000:0.1'       # YAML file, or "RPM:S" holds and "RPM~S" ramps, comma-separated (simulated s; speeds in (0, 20000] rpm)
+    trace_file: ''            # drive-cycle trace: CSV of time_s,speed_rpm rows, linear between rows (non-empty: played instead of `profile`)
     period_s: 0.001           # simulated time between commands [s] (1.0e-06 … 10.0)
     hold_after_s: 0.0         # simulated time to keep the last speed after the profile [s] (0.0 … 1000000.0)

@@ -125,8 +125,12 @@ def load_run(path: str | Path, params: SuiteParams | None = None) -> Run:
                               'speed_rpm': m.engine_speed_rpm, 'time': np.array(m.time),
                               'lift': np.array(m.lift), 'current': np.array(m.current),
                               'voltage': np.array(m.voltage), 'ohmic_loss': m.metrics.ohmic_loss})
-    if not cols['t']:
-        raise ValueError(f'{path}: no actuator/state messages to analyse')
+    if not cols['t'] and not reported:
+        raise ValueError(f'{path}: no actuator/state messages and no valve events to analyse')
+    if not cols['t']:            # events only (no plant trace recorded): nothing to recompute
+        valves = sorted({e.valve for e in reported})
+        cols.update({f: np.zeros((0, len(valves))) for f in
+                     ('lift', 'current', 'voltage', 'seated', 'at_stop', 'last_impact_velocity', 'impact_count')})
     a = {k: np.asarray(v) for k, v in cols.items()}
     return Run(path, params, valves, a['t'], a['lift'], a['current'], a['voltage'], a['seated'].astype(bool),
                a['at_stop'].astype(bool), a['last_impact_velocity'], a['impact_count'],
@@ -148,41 +152,74 @@ def valve_kind(name: str) -> str:
     return 'exhaust' if 'exhaust' in name else 'intake'
 
 
+def full_rate_segments(t: np.ndarray, gap_factor: float = 1.5) -> list[slice]:
+    """The runs of samples one control step apart (a windowed bag: the windows; else the whole trace)."""
+    if len(t) < 2:
+        return [slice(0, len(t))] if len(t) else []
+    dt = np.diff(t)
+    step = float(np.min(dt[dt > 0])) if np.any(dt > 0) else 0.0
+    cuts = np.nonzero(dt > gap_factor * step)[0] + 1
+    edges = [0, *cuts.tolist(), len(t)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b - a > 1]
+
+
 def recompute_events(run: Run, drive_threshold: float = 0.05) -> list[Event]:
-    """Transitions found in the plant trace, with their measured metrics."""
+    """Transitions found in the plant trace, with their measured metrics.
+
+    A windowed bag (full-rate samples only in windows) is cut at its gaps: a
+    transition counts only if its whole energy window lies in one full-rate
+    window (the drive off before it, or the previous landing in the window; the
+    current died away before the window ends).
+    """
+    segments = full_rate_segments(run.t)
+    windowed = len(segments) > 1
+    events = []
+    for seg in segments:
+        events += _recompute(run, seg, drive_threshold, strict=windowed)
+    events.sort(key=lambda ev: (ev.t_start, ev.valve))
+    return events
+
+
+def _recompute(run: Run, seg: slice, drive_threshold: float, strict: bool) -> list[Event]:
     p, lim = run.params.actuator, run.params.limits
     speed_at = lambda t: float(np.interp(t, run.engine_t, run.speed)) if len(run.engine_t) else float('nan')  # noqa: E731
+    t = run.t[seg]
     events = []
     for j, name in enumerate(run.valves):
-        latched = run.seated[:, j] | run.at_stop[:, j]
+        latched = run.seated[seg, j] | run.at_stop[seg, j]
+        current, voltage, lift = run.current[seg, j], run.voltage[seg, j], run.lift[seg, j]
         # Departures: latched at k, free at k+1.  Landings: free at k, latched at k+1.
         dep = np.nonzero(latched[:-1] & ~latched[1:])[0]
         land = np.nonzero(~latched[:-1] & latched[1:])[0] + 1
-        drive = np.abs(run.current[:, j]) > drive_threshold
-        prev_land = 0
+        drive = np.abs(current) > drive_threshold
+        prev_land = None
         for i, d in enumerate(dep):
             after = land[land > d]
             if after.size == 0:
-                break  # the run ended mid-transition
+                break  # the run (or window) ended mid-transition
             e = after[0]
-            opening = bool(run.seated[d, j])
+            opening = bool(run.seated[seg, j][d])
             # Energy window: from the first drive after the previous landing up
             # to (not including) the next transition's first drive.
-            w0 = prev_land + int(np.argmax(drive[prev_land:d + 1])) if drive[prev_land:d + 1].any() else d
-            stop = dep[i + 1] + 1 if i + 1 < dep.size else len(run.t)
+            lo = 0 if prev_land is None else prev_land
+            prev_land = e
+            if strict and lo == 0 and drive[0]:
+                continue  # the drive was on when the window began: its start is not in the bag
+            w0 = lo + int(np.argmax(drive[lo:d + 1])) if drive[lo:d + 1].any() else d
+            stop = dep[i + 1] + 1 if i + 1 < dep.size else len(t)
             w1 = _next_drive_start(drive, e, stop)
+            if strict and w1 == len(t) and drive[-1]:
+                continue  # still driven when the window ended
             # the steps into samples w0 .. w1-1: a sample's voltage is the drive's over the step into it
             sl = slice(max(w0 - 1, 0), w1)
-            ohm = float(ohmic_loss(p, run.t[sl], run.current[sl, j]))
-            sup = float(supply_energy(run.params.drive, run.t[sl], run.voltage[sl, j], run.current[sl, j], held=True))
-            ts = float(t_5_95(run.t[d:e + 1], run.lift[d:e + 1, j], p.full_lift, opening))
-            rpm = speed_at(run.t[d])
-            events.append(Event(name, valve_kind(name), 'open' if opening else 'close', float(run.t[d]), rpm,
+            ohm = float(ohmic_loss(p, t[sl], current[sl]))
+            sup = float(supply_energy(run.params.drive, t[sl], voltage[sl], current[sl], held=True))
+            ts = float(t_5_95(t[d:e + 1], lift[d:e + 1], p.full_lift, opening))
+            rpm = speed_at(t[d])
+            events.append(Event(name, valve_kind(name), 'open' if opening else 'close', float(t[d]), rpm,
                                 ts, lim.t_5_95(rpm) if rpm > 0 else float('nan'),
-                                float(run.impact_v[e, j]), lim.landing_velocity_max, ohm, float('nan'), sup,
+                                float(run.impact_v[seg, j][e]), lim.landing_velocity_max, ohm, float('nan'), sup,
                                 float('nan')))
-            prev_land = e
-    events.sort(key=lambda ev: (ev.t_start, ev.valve))
     return events
 
 
@@ -259,3 +296,83 @@ def event_rows(events: list[Event]) -> list[dict]:
         d.update(t_ok=e.t_ok, landing_ok=e.landing_ok, ok=e.ok)
         rows.append(d)
     return rows
+
+
+# -- drive-cycle energy ------------------------------------------------------------------------------
+
+# Speed bands of the drive-cycle energy table, rpm: [lo, hi) each.
+BAND_EDGES = (1000.0, 2500.0, 4000.0, 5500.0)
+BAND_NAMES = ('idle', 'low', 'mid', 'high', 'top')
+
+
+def band_of(rpm, edges=BAND_EDGES) -> np.ndarray:
+    """Index of each speed's band (0 .. len(edges)); NaN speeds get -1."""
+    rpm = np.asarray(rpm, dtype=float)
+    return np.where(np.isfinite(rpm), np.searchsorted(np.asarray(edges), rpm, side='right'), -1)
+
+
+def band_label(i: int, edges=BAND_EDGES) -> str:
+    lo = 0.0 if i == 0 else edges[i - 1]
+    name = BAND_NAMES[i] if len(edges) == len(BAND_NAMES) - 1 else f'band {i}'
+    return f'{name} <{edges[0]:.0f}' if i == 0 else (f'{name} >{lo:.0f}' if i == len(edges) else
+                                                       f'{name} {lo:.0f}-{edges[i]:.0f}')
+
+
+def time_in_bands(engine_t, speed, edges=BAND_EDGES) -> np.ndarray:
+    """Engine time (s) spent in each band: each engine-state sample holds until the next."""
+    engine_t, speed = np.asarray(engine_t, float), np.asarray(speed, float)
+    out = np.zeros(len(edges) + 1)
+    if len(engine_t) < 2:
+        return out
+    np.add.at(out, band_of(speed[:-1], edges), np.diff(engine_t))
+    return out
+
+
+def band_energy(events: list[Event], engine_t, speed, edges=BAND_EDGES) -> list[dict]:
+    """Per speed band, then a 'total' row: engine time, transitions, the valve train's electrical energy
+    (drawn from the supply, topology-aware: the sum of the events' supply energies; the valves are latched
+    at zero current between transitions) and ohmic loss, and the mean power over the band's time.
+
+    An event belongs to the band of the engine speed at its start.
+    """
+    times = time_in_bands(engine_t, speed, edges)
+    idx = band_of([e.speed_rpm for e in events], edges)
+    sup = np.array([e.supply_energy for e in events], float)
+    ohm = np.array([e.ohmic_loss for e in events], float)
+    rows = []
+    for i in range(len(edges) + 1):
+        sel = idx == i
+        rows.append(_energy_row(band_label(i, edges), times[i], int(sel.sum()), sup[sel], ohm[sel]))
+    rows.append(_energy_row('total', float(times.sum()), len(events), sup, ohm))
+    return rows
+
+
+def _energy_row(band, time_s, n, sup, ohm) -> dict:
+    e, o = float(np.nansum(sup)), float(np.nansum(ohm))
+    return {'band': band, 'time_s': float(time_s), 'events': n, 'supply_energy_J': e, 'ohmic_loss_J': o,
+            'mean_power_W': e / time_s if time_s > 0 else float('nan'),
+            'mean_ohmic_power_W': o / time_s if time_s > 0 else float('nan')}
+
+
+def energy_series(events: list[Event], t_end: float, bin_s: float = 1.0):
+    """(bin starts, supply energy per bin J, cumulative supply energy J, mean power per bin W) over [0, t_end)."""
+    n = max(int(np.ceil(t_end / bin_s)), 1)
+    per_bin = np.zeros(n)
+    ts = np.array([e.t_start for e in events], float)
+    sup = np.nan_to_num(np.array([e.supply_energy for e in events], float))
+    k = np.clip((ts // bin_s).astype(int), 0, n - 1) if ts.size else np.zeros(0, int)
+    np.add.at(per_bin, k, sup)
+    return np.arange(n) * bin_s, per_bin, np.cumsum(per_bin), per_bin / bin_s
+
+
+def cross_check(pairs) -> dict:
+    """Largest differences between the driver's reports and the full-rate windows' recomputation."""
+    def worst(f, rel=False):
+        d = [abs(f(r) - f(m)) / (max(abs(f(m)), 1e-9) if rel else 1.0) for r, m in pairs]
+        return max(d) if d else float('nan')
+    return {'pairs': len(pairs),
+            't_5_95_s': worst(lambda e: e.t_5_95),
+            'landing_velocity_m_s': worst(lambda e: e.landing_velocity),
+            'ohmic_loss_J': worst(lambda e: e.ohmic_loss),
+            'ohmic_loss_rel': worst(lambda e: e.ohmic_loss, rel=True),
+            'supply_energy_J': worst(lambda e: e.supply_energy)}

@@ -5,6 +5,11 @@ plant trace), the per-speed summary with energy per engine cycle and mean
 power per valve and per engine, and writes ``events.csv``, ``summary.csv``
 and PNG plots next to the bag (or to ``--out``).  With two bags it also
 compares them (e.g. optimised against baseline).
+
+A drive-cycle run also gets the valve train's electrical energy and mean power
+per speed band (``bands.csv``; :data:`ctamd_bringup.analysis.BAND_EDGES`) and
+plots of energy and power against time; a windowed bag (full-rate traces only
+in windows) is cross-checked in its windows, the largest differences printed.
 """
 from __future__ import annotations
 
@@ -18,7 +23,8 @@ import numpy as np
 from ctamd_model import load_suite
 
 from . import plots
-from .analysis import event_rows, load_run, match_events, recompute_events, summary
+from .analysis import (band_energy, cross_check, event_rows, full_rate_segments, load_run, match_events,
+                       recompute_events, summary)
 
 EVENT_COLUMNS = ('valve', 'direction', 'speed_rpm', 't_5_95', 't_5_95_limit', 'landing_velocity',
                  'ohmic_loss', 'planned_ohmic_loss', 'supply_energy', 'tracking_error', 't_ok', 'landing_ok')
@@ -61,40 +67,68 @@ def write_csv(path: Path, rows, columns):
         w.writerows(rows)
 
 
+BAND_COLUMNS = ('band', 'time_s', 'events', 'supply_energy_J', 'ohmic_loss_J', 'mean_power_W', 'mean_ohmic_power_W')
+MAX_PRINTED_EVENTS = 64      # a longer run's events are in events.csv only
+
+
+def format_bands(rows) -> str:
+    lines = [f'{"band [rpm]":<18} {"time":>8} {"events":>7} {"E_supply":>10} {"E_ohmic":>9} {"P_mean":>8} '
+             f'{"P_ohmic":>8}\n{"":<18} {"[s]":>8} {"":>7} {"[J]":>10} {"[J]":>9} {"[W]":>8} {"[W]":>8}']
+    for r in rows:
+        lines.append(f'{r["band"]:<18} {r["time_s"]:8.2f} {r["events"]:7d} {r["supply_energy_J"]:10.3f} '
+                     f'{r["ohmic_loss_J"]:9.3f} {r["mean_power_W"]:8.2f} {r["mean_ohmic_power_W"]:8.2f}')
+    return '\n'.join(lines)
+
+
 def analyse(bag: Path, out: Path, params=None, echo=print) -> dict:
-    """Analyse one bag; returns the run, events, checks and summary rows."""
+    """Analyse one bag; returns the run, events, checks, summary and band rows."""
     run = load_run(bag, params)
     measured = recompute_events(run)
     events = run.reported or measured
     pairs = match_events(run.reported, measured)
     rows = summary(events, len(run.valves))
+    bands = band_energy(events, run.engine_t, run.speed)
+    windows = full_rate_segments(run.t)
+    windowed = len(windows) > 1
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / 'events.csv', event_rows(events), EVENT_COLUMNS)
     write_csv(out / 'summary.csv', rows, SUMMARY_COLUMNS)
+    write_csv(out / 'bands.csv', bands, BAND_COLUMNS)
     echo(f'\n== {bag} ==')
     echo('messages: ' + ', '.join(f'{t} {n}' for t, n in sorted(run.counts.items())))
+    shown = events if len(events) <= MAX_PRINTED_EVENTS else events[:MAX_PRINTED_EVENTS]
     echo(f'\nper-event table ({len(events)} events, source: '
-         f'{"driver reports" if run.reported else "plant trace"}):')
+         f'{"driver reports" if run.reported else "plant trace"}'
+         + (f'; the first {len(shown)}, all in events.csv' if len(shown) < len(events) else '') + '):')
     echo(EVENT_HEADER)
-    for e in events:
+    for e in shown:
         echo(_fmt_event(e))
+    check = cross_check(pairs)
     if run.reported:
-        worst_t = max((abs(r.t_5_95 - m.t_5_95) for r, m in pairs), default=float('nan'))
-        worst_v = max((abs(r.landing_velocity - m.landing_velocity) for r, m in pairs), default=float('nan'))
-        worst_e = max((abs(r.ohmic_loss - m.ohmic_loss) / max(m.ohmic_loss, 1e-9) for r, m in pairs),
-                      default=float('nan'))
-        echo(f'\ndriver reports vs plant trace: {len(pairs)} of {len(run.reported)} reports matched '
-             f'{len(measured)} measured transitions; worst differences: 5-95 % {1e6 * worst_t:.1f} us, '
-             f'landing {worst_v:.4f} m/s, ohmic loss {100 * worst_e:.2f} %')
+        where = (f'{len(windows)} full-rate windows ({sum(w.stop - w.start for w in windows)} samples)'
+                 if windowed else 'the plant trace')
+        echo(f'\ndriver reports vs {where}: {len(pairs)} of {len(run.reported)} reports matched '
+             f'{len(measured)} measured transitions; max differences: 5-95 % {1e6 * check["t_5_95_s"]:.1f} us, '
+             f'landing {check["landing_velocity_m_s"]:.4f} m/s, ohmic loss {1e3 * check["ohmic_loss_J"]:.4f} mJ '
+             f'({100 * check["ohmic_loss_rel"]:.2f} %), supply energy {1e3 * check["supply_energy_J"]:.4f} mJ')
     echo('\nper-speed summary (energy per engine cycle: one opening + one closing per valve):')
     echo(format_summary(rows))
-    speeds = [r['speed_rpm'] for r in rows]
-    picks = sorted({speeds[0], speeds[-1]}) if speeds else []
-    written = [plots.plot_lift_vs_crank(run, out / 'lift_vs_crank.png', picks),
-               plots.plot_traces(run, out / 'traces.png', 0, picks[-1] if picks else None),
+    echo(f'\nvalve-train electrical energy per speed band ({len(run.valves)} valves; E_supply drawn from the '
+         'supply by the drive, P_mean = E_supply / time in the band):')
+    echo(format_bands(bands))
+    written = [plots.plot_energy_vs_time({run_label(run.path): (run, events)}, out / 'energy_vs_time.png'),
                plots.plot_energy_vs_speed({run_label(run.path): rows}, out / 'energy_vs_speed.png')]
-    echo(f'\nwrote {out / "events.csv"}, {out / "summary.csv"}\nplots: ' + ', '.join(str(p) for p in written))
-    return {'run': run, 'events': events, 'measured': measured, 'pairs': pairs, 'summary': rows}
+    if windowed:
+        written.append(plots.plot_windows(run, out / 'windows.png'))
+    elif len(run.t):
+        speeds = [r['speed_rpm'] for r in rows]
+        picks = sorted({speeds[0], speeds[-1]}) if speeds else []
+        written += [plots.plot_lift_vs_crank(run, out / 'lift_vs_crank.png', picks),
+                    plots.plot_traces(run, out / 'traces.png', 0, picks[-1] if picks else None)]
+    echo(f'\nwrote {out / "events.csv"}, {out / "summary.csv"}, {out / "bands.csv"}\nplots: '
+         + ', '.join(str(p) for p in written))
+    return {'run': run, 'events': events, 'measured': measured, 'pairs': pairs, 'summary': rows,
+            'bands': bands, 'cross_check': check, 'windowed': windowed}
 
 
 def run_label(bag: Path) -> str:
@@ -116,10 +150,41 @@ def compare(a: dict, b: dict, out: Path, echo=print):
             ratio = s['energy_per_valve_cycle_mJ'] / r['energy_per_valve_cycle_mJ'] if r['energy_per_valve_cycle_mJ'] else np.nan
             echo(f'{r["speed_rpm"]:6.0f} {r["energy_per_valve_cycle_mJ"]:14.2f} {s["energy_per_valve_cycle_mJ"]:8.2f} '
                  f'{ratio:6.2f} {r["power_engine_W"]:11.2f} {s["power_engine_W"]:8.2f}')
-    top = max((r['speed_rpm'] for r in a['summary']), default=None)
-    p1 = plots.plot_energy_vs_speed({la: a['summary'], lb: b['summary']}, out / 'compare_energy_vs_speed.png')
-    p2 = plots.plot_transition_compare({la: a['run'], lb: b['run']}, out / 'compare_transition.png', 0, top)
-    echo(f'plots: {p1}, {p2}')
+    rows = compare_bands(a['bands'], b['bands'])
+    echo(f'\nvalve-train electrical energy per speed band, {la} (A) vs {lb} (B):')
+    echo(f'{"band [rpm]":<18} {"E A [J]":>9} {"E B [J]":>9} {"A/B":>6} {"P A [W]":>8} {"P B [W]":>8}')
+    for r in rows:
+        echo(f'{r["band"]:<18} {r["energy_a_J"]:9.3f} {r["energy_b_J"]:9.3f} {r["a_over_b"]:6.3f} '
+             f'{r["power_a_W"]:8.2f} {r["power_b_W"]:8.2f}')
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / 'compare_bands.csv', rows, COMPARE_BAND_COLUMNS)
+    written = [plots.plot_energy_vs_speed({la: a['summary'], lb: b['summary']}, out / 'compare_energy_vs_speed.png'),
+               plots.plot_energy_vs_time({la: (a['run'], a['events']), lb: (b['run'], b['events'])},
+                                         out / 'compare_energy_vs_time.png')]
+    if not (a.get('windowed') or b.get('windowed')) and len(a['run'].t) and len(b['run'].t):
+        top = max((r['speed_rpm'] for r in a['summary']), default=None)
+        written.append(plots.plot_transition_compare({la: a['run'], lb: b['run']}, out / 'compare_transition.png',
+                                                     0, top))
+    echo(f'wrote {out / "compare_bands.csv"}\nplots: ' + ', '.join(str(p) for p in written))
+    return rows
+
+
+COMPARE_BAND_COLUMNS = ('band', 'energy_a_J', 'energy_b_J', 'a_over_b', 'power_a_W', 'power_b_W')
+
+
+def compare_bands(a_rows, b_rows) -> list[dict]:
+    """Band by band (and the total): run A's energy and mean power against run B's."""
+    by_band = {r['band']: r for r in b_rows}
+    out = []
+    for r in a_rows:
+        s = by_band.get(r['band'])
+        if s is None:
+            continue
+        ea, eb = r['supply_energy_J'], s['supply_energy_J']
+        out.append({'band': r['band'], 'energy_a_J': ea, 'energy_b_J': eb,
+                    'a_over_b': ea / eb if eb else float('nan'),
+                    'power_a_W': r['mean_power_W'], 'power_b_W': s['mean_power_W']})
+    return out
 
 
 def main(argv=None):

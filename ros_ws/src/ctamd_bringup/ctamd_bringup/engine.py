@@ -3,7 +3,11 @@
 Runs the whole suite (recorder, planner, sim, driver, speed profile) under the
 process supervisor with one engine YAML, records a bag, analyses it, and
 prints where the bag, CSV and plots are.  ``--compare`` runs the baseline
-trajectory too and compares the two runs.  Ctrl-C, SIGTERM or SIGHUP, once or
+trajectory too and compares the two runs.  ``--trace FILE`` plays a drive-cycle
+trace (CSV of time_s,speed_rpm) instead of a profile, records its full-rate
+topics only in windows around every Nth valve event (``--windows N``) and
+analyses the valve train's energy per speed band.  A progress bar shows the
+engine time played and the real-time factor.  Ctrl-C, SIGTERM or SIGHUP, once or
 repeatedly, stops every node in order (the recorder last, so the bag closes
 cleanly), keeps the bag and exits with 128 + the signal.
 """
@@ -22,66 +26,101 @@ from ctamd_model import TOPOLOGIES
 from ctamd_runtime.network import isolate
 from ctamd_testing.process import ros_env
 
-from .profile import ProfileError, SpeedProfile
+import yaml
+
+from .profile import ProfileError, load_speed
+from .progress import LogFollower, ProgressBar, progress_time
 from .suite import METHODS, default_params_file, stop_order, suite_nodes, write_run_params
 from .supervisor import Interrupted, StopSignals, Supervisor
 
 DEFAULT_PROFILE = '1500:0.16,3000:0.08,6000~0.1,6000:0.1'
 
 
-def _progress(log: Path, seen: int, echo) -> int:
-    """Echo the speed-profile node's new progress lines; returns lines seen."""
-    if not log.exists():
-        return seen
-    lines = log.read_text(errors='replace').splitlines()
-    for line in lines[seen:]:
-        m = re.search(r'\]:? (t=.*|playing .*|profile finished.*)$', line)
-        if m:
-            echo(f'[engine] {m.group(1)}')
-    return len(lines)
+ECHOED = re.compile(r'\]:? (t=.*|playing .*|profile finished.*)$')
+TRACE_WINDOWS_EVERY = 500     # --trace: a full-rate window around every 500th valve event (about 1 GB per 600 s)
+
+
+def _follow(follower: LogFollower, bar: ProgressBar, echo_steps: bool):
+    """The speed-profile node's new log lines: progress to the bar, the rest echoed."""
+    for line in follower.new_lines():
+        t = progress_time(line)
+        if t is not None:
+            bar.update(t)
+            continue
+        m = ECHOED.search(line)
+        if m and (echo_steps or not m.group(1).startswith('t=')):
+            bar.echo(f'[engine] {m.group(1)}')
+
+
+def window_params(every_n: int, times: str = '') -> dict:
+    """The recorder's parameters of a windowed recording (every_n 0 and no times: full rate, {})."""
+    if not every_n and not times:
+        return {}
+    return {'windowed': True, 'window_every_n_events': int(every_n), 'window_times': times}
+
+
+def add_node_params(run_params: Path, nodes: dict) -> Path:
+    """Add per-node parameters (node → {key: value}) to the run's YAML, in place."""
+    doc = yaml.safe_load(run_params.read_text()) or {}
+    for node, values in nodes.items():
+        if values:
+            doc.setdefault(node, {}).setdefault('ros__parameters', {}).update(values)
+    run_params.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return run_params
 
 
 def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, params: Path,
-             timeout: float, echo=print, signals: StopSignals | None = None) -> tuple[str, Path]:
+             timeout: float, echo=print, signals: StopSignals | None = None, trace: Path | None = None,
+             recorder: dict | None = None, stream=None) -> tuple[str, Path]:
     """One supervised run; returns (outcome, bag path).
 
-    ``signals``: the main job's StopSignals (a stop signal during the run ends it as
-    'interrupted'; none interrupts the stop of the nodes).
+    ``trace``: a drive-cycle CSV played instead of ``profile``; ``recorder``: extra
+    recorder parameters (:func:`window_params`).  ``signals``: the main job's
+    StopSignals (a stop signal during the run ends it as 'interrupted'; none
+    interrupts the stop of the nodes).
     """
     signals = signals or StopSignals()
     run_dir.mkdir(parents=True, exist_ok=True)
+    speed = load_speed(profile, str(trace) if trace else '')
     run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology,
-                                  initial_rpm=SpeedProfile.load(profile).speed(0.0))
+                                  initial_rpm=float(speed.speed(0.0)))
+    add_node_params(run_params, {'recorder': recorder or {},
+                                 'speed_profile': {'trace_file': str(Path(trace).resolve())} if trace else {}})
     bag = run_dir / 'bag'
-    nodes = suite_nodes(profile=profile, bag_path=bag)
+    nodes = suite_nodes(profile=str(trace) if trace else profile, bag_path=bag)
     sup = Supervisor(nodes, run_params, log_dir=run_dir / 'logs', env=ros_env(), echo=echo)
     outcome = 'interrupted'
     t0 = time.monotonic()
+    bar = ProgressBar(speed.duration, f'{method} ', stream=stream)
     try:
         try:
             sup.start(progress=r'presolve|planner ready')
         except (RuntimeError, TimeoutError) as e:
             echo(f'[engine] {e}')
             return 'failed:start', bag
-        seen = 0
+        follower = LogFollower(run_dir / 'logs' / 'speed_profile.log')
         deadline = t0 + timeout
         while True:
-            outcome = sup.wait(until_exit='speed_profile', timeout=2.0)
-            seen = _progress(run_dir / 'logs' / 'speed_profile.log', seen, echo)
+            outcome = sup.wait(until_exit='speed_profile', timeout=1.0)
+            _follow(follower, bar, echo_steps=trace is None)
             if outcome != 'timeout':
                 break
             if time.monotonic() > deadline:
-                echo(f'[engine] run exceeded {timeout:.0f} s wall time; stopping')
+                bar.echo(f'[engine] run exceeded {timeout:.0f} s wall time; stopping')
                 break
     except KeyboardInterrupt as e:
+        bar.close()
         echo(f'\n[engine] {_what(e)}: stopping the suite (the bag is kept)')
         outcome = 'interrupted'
     finally:
+        bar.close()
         with signals.shielded():
             sup.stop(stop_order(nodes))
     if signals.first is not None:          # (also when it came during the stop)
         outcome = 'interrupted'
     echo(f'[engine] run {outcome} after {time.monotonic() - t0:.1f} s wall; bag: {bag}')
+    if bar.first is not None:
+        echo(f'[engine] engine time {bar.engine_s:.2f} s, real-time factor {bar.rate:.3g} (after start-up)')
     return outcome, bag
 
 
@@ -91,20 +130,41 @@ def _what(e: BaseException) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog='engine', description=__doc__.split('\n')[0])
-    ap.add_argument('--profile', default=DEFAULT_PROFILE,
+    ap.add_argument('--profile',
                     help='speed profile: YAML file or "RPM:S,RPM~S,..." in simulated seconds '
                          f'(default {DEFAULT_PROFILE})')
+    ap.add_argument('--trace', type=Path,
+                    help='drive-cycle trace instead of a profile: CSV with a time_s,speed_rpm header '
+                         '(e.g. ctamd_bringup/config/traces/drive_cycle_600s.csv)')
+    ap.add_argument('--windows', type=int,
+                    help='record the full-rate topics only in windows around every Nth valve event, decimated '
+                         f'elsewhere (default: {TRACE_WINDOWS_EVERY} with --trace, else everything at full rate; '
+                         '0 = full rate)')
+    ap.add_argument('--window-times', default='',
+                    help="fixed full-rate windows too: 'START-END,...' in simulated s (turns windowing on)")
     ap.add_argument('--method', choices=METHODS, default='nelder_mead', help='trajectory kind')
     ap.add_argument('--compare', action='store_true', help='also run the baseline and compare')
     ap.add_argument('--topology', choices=TOPOLOGIES, help='drive topology (default: the YAML)')
     ap.add_argument('--params', type=Path, help='engine YAML (default: ctamd_bringup/config/engine.yaml)')
     ap.add_argument('--out', type=Path, help='run folder (default: runs/<date-time>)')
-    ap.add_argument('--timeout', type=float, default=1200.0, help='wall-time limit per run, s')
+    ap.add_argument('--timeout', type=float,
+                    help='wall-time limit per run, s (default 1200, plus 50 per engine second of a trace)')
     a = ap.parse_args(argv)
+    if a.trace and a.profile:
+        ap.error('give --profile or --trace, not both')
+    a.profile = a.profile or DEFAULT_PROFILE
+    if a.windows is not None and a.windows < 0:
+        ap.error('--windows must be >= 0')
     try:
-        SpeedProfile.load(a.profile)
-    except ProfileError as e:
+        speed = load_speed(a.profile, str(a.trace) if a.trace else '')
+        from .recording import parse_windows
+        parse_windows(a.window_times)
+    except (ProfileError, ValueError) as e:
         ap.error(str(e))
+    if a.timeout is None:
+        a.timeout = 1200.0 + (50.0 * speed.duration if a.trace else 0.0)
+    every = a.windows if a.windows is not None else (TRACE_WINDOWS_EVERY if a.trace else 0)
+    a.recorder = window_params(every, a.window_times)
     params = a.params or default_params_file()
     if not Path(params).exists():
         ap.error(f'no such parameter file: {params}')
@@ -123,9 +183,11 @@ def _main(a, params, out: Path, signals: StopSignals) -> int:
     methods = [a.method] + (['baseline'] if a.compare and a.method != 'baseline' else [])
     bags = []
     for method in methods:
-        print(f'[engine] === {method} run: profile {a.profile} ===', flush=True)
+        what = f'trace {a.trace}' if a.trace else f'profile {a.profile}'
+        print(f'[engine] === {method} run: {what} ===', flush=True)
         outcome, bag = run_once(out / method, profile=a.profile, method=method, topology=a.topology,
-                                params=Path(params), timeout=a.timeout, signals=signals)
+                                params=Path(params), timeout=a.timeout, signals=signals, trace=a.trace,
+                                recorder=a.recorder)
         if outcome == 'interrupted':
             print(f'[engine] interrupted; the bag so far is readable: {bag}')
             return signals.exit_code or 130

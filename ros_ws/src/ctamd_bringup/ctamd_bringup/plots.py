@@ -9,7 +9,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .analysis import Run, valve_kind  # noqa: E402
+from .analysis import BAND_EDGES, Run, energy_series, full_rate_segments, valve_kind  # noqa: E402
 
 COLOURS = {'intake': 'tab:blue', 'exhaust': 'tab:red'}
 
@@ -111,6 +111,56 @@ def plot_transition_compare(runs: dict, out: Path, valve: int = 0, rpm: float | 
     ax[0].legend(fontsize=8)
     ax[2].set_xlabel('time from leaving the seat [ms]')
     ax[0].set_title('opening transition' + (f' at {rpm:.0f} rpm' if rpm else ''), fontsize=10)
+    return _save(fig, out)
+
+
+def series_bin(t_end: float) -> float:
+    """Power-bin width: about 150 bins over the run, at least 0.1 s (an engine cycle is ≤ 0.15 s)."""
+    return max(t_end / 150.0, 0.1)
+
+
+def plot_energy_vs_time(runs: dict, out: Path) -> Path:
+    """runs: label → (Run, events).  Engine speed, cumulative electrical energy and mean power against time."""
+    t_end = max((float(r.engine_t[-1]) if len(r.engine_t) else max((e.t_start for e in ev), default=1.0))
+                for r, ev in runs.values())
+    bin_s = series_bin(t_end)
+    fig, ax = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
+    for label, (run, events) in runs.items():
+        t0, _, cum, power = energy_series(events, t_end, bin_s)
+        ax[0].plot(run.engine_t, run.speed, lw=0.8, label=label)
+        ax[1].plot(t0 + bin_s, cum, label=f'{label}: {cum[-1]:.1f} J' if len(cum) else label)
+        ax[2].step(t0, power, where='post', lw=0.9, label=f'{label}: mean {cum[-1] / t_end:.1f} W'
+                   if len(cum) and t_end > 0 else label)
+    for edge in BAND_EDGES:
+        ax[0].axhline(edge, color='0.7', lw=0.6, ls=':')
+    ax[0].set_ylabel('engine speed [rpm]')
+    ax[1].set_ylabel('electrical energy [J]\n(cumulative, from the supply)')
+    ax[2].set_ylabel(f'mean power [W]\n(per {bin_s:.3g} s)')
+    ax[2].set_xlabel('engine time [s]')
+    ax[0].set_title('valve train: energy and power over the drive cycle (all valves)', fontsize=10)
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8, loc='upper left')
+    return _save(fig, out)
+
+
+def plot_windows(run: Run, out: Path, max_windows: int = 6) -> Path:
+    """Lift and current of every valve in the first full-rate windows of a windowed recording."""
+    segs = full_rate_segments(run.t)[:max_windows]
+    fig, ax = plt.subplots(2, max(len(segs), 1), figsize=(3.2 * max(len(segs), 1) + 1, 5.5), squeeze=False,
+                           sharey='row')
+    for c, seg in enumerate(segs):
+        t = 1e3 * (run.t[seg] - run.t[seg.start])
+        for j, name in enumerate(run.valves):
+            ax[0, c].plot(t, 1e3 * run.lift[seg, j], lw=0.7, color=COLOURS[valve_kind(name)], alpha=0.7)
+            ax[1, c].plot(t, run.current[seg, j], lw=0.7, color=COLOURS[valve_kind(name)], alpha=0.7)
+        rpm = float(np.interp(run.t[seg.start], run.engine_t, run.speed)) if len(run.engine_t) else float('nan')
+        ax[0, c].set_title(f't = {run.t[seg.start]:.3f} s, {rpm:.0f} rpm', fontsize=9)
+        ax[1, c].set_xlabel('time in window [ms]')
+    ax[0, 0].set_ylabel('lift [mm]')
+    ax[1, 0].set_ylabel('current [A]')
+    for a in ax.flat:
+        a.grid(alpha=0.3)
     return _save(fig, out)
 
 

@@ -8,6 +8,9 @@ A profile is a list of segments played back to back in simulated time:
 Command-line form: comma-separated ``RPM:S`` (hold) and ``RPM~S`` (ramp), e.g.
 ``1500:0.2,6000~0.3,6000:0.2``.  The first segment must be a hold (a ramp needs
 a speed to start from).
+
+A drive-cycle trace is a :class:`SpeedTrace`: a CSV file of time and speed
+rows, played with linear interpolation between them (:func:`load_speed`).
 """
 from __future__ import annotations
 
@@ -16,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from ctamd_runtime.speed import speed_command_error
 
 MAX_RPM = 20000.0
 
@@ -119,6 +124,99 @@ class SpeedProfile:
         return ','.join(f"{s.rpm:g}{':' if s.kind == 'hold' else '~'}{s.duration:g}" for s in self.segments)
 
 
+TRACE_HEADER = ('time_s', 'speed_rpm')
+
+
+class SpeedTrace:
+    """Engine speed against time from a CSV file; linear between rows, the last speed held after.
+
+    The file: a header line ``time_s,speed_rpm``, then one row per line, time in
+    simulated seconds from 0 and strictly increasing, speed in rpm by the suite's
+    rule for a speed command (:func:`ctamd_runtime.speed.speed_command_error`).
+    Blank lines and lines starting with ``#`` are skipped.  Every error names its
+    line.  A step is two rows a short time apart (the sim's crank rate limit
+    smooths it anyway).
+    """
+
+    def __init__(self, t, rpm, name: str = 'trace'):
+        self._t = np.asarray(t, dtype=float)
+        self._v = np.asarray(rpm, dtype=float)
+        self.name = name
+
+    @classmethod
+    def from_csv(cls, path) -> 'SpeedTrace':
+        path = Path(path)
+        try:
+            lines = path.read_text().splitlines()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ProfileError(f'cannot read speed trace {path}: {e}') from e
+        return cls.parse(lines, str(path))
+
+    @classmethod
+    def parse(cls, lines, name: str = 'trace') -> 'SpeedTrace':
+        t, v, header = [], [], None
+        for no, line in enumerate(lines, 1):
+            text = line.strip()
+            if not text or text.startswith('#'):
+                continue
+            cells = [c.strip() for c in text.split(',')]
+            where = f'{name} line {no}'
+            if header is None:
+                header = tuple(c.lower() for c in cells)
+                if header != TRACE_HEADER:
+                    raise ProfileError(f'{where}: expected the header "{",".join(TRACE_HEADER)}", got {text!r}')
+                continue
+            if len(cells) != 2:
+                raise ProfileError(f'{where}: expected 2 columns (time_s,speed_rpm), got {len(cells)}: {text!r}')
+            try:
+                ts, rpm = float(cells[0]), float(cells[1])
+            except ValueError:
+                raise ProfileError(f'{where}: numbers expected, got {text!r}') from None
+            if not np.isfinite(ts):
+                raise ProfileError(f'{where}: time {cells[0]!r} is not a finite number')
+            if not t and ts != 0.0:
+                raise ProfileError(f'{where}: the trace must start at time 0 s, got {ts:g} s')
+            if t and ts <= t[-1]:
+                raise ProfileError(f'{where}: time {ts:g} s is not after the previous row\'s {t[-1]:g} s '
+                                   '(times must increase strictly)')
+            err = speed_command_error(rpm)
+            if err:
+                raise ProfileError(f'{where}: {err}')
+            t.append(ts)
+            v.append(rpm)
+        if header is None:
+            raise ProfileError(f'{name}: empty trace (expected the header "{",".join(TRACE_HEADER)}" and rows)')
+        if len(t) < 2:
+            raise ProfileError(f'{name}: a trace needs at least two rows (it has {len(t)})')
+        return cls(t, v, name)
+
+    @property
+    def duration(self) -> float:
+        return float(self._t[-1])
+
+    @property
+    def times(self) -> np.ndarray:
+        return self._t.copy()
+
+    @property
+    def rpm(self) -> np.ndarray:
+        return self._v.copy()
+
+    def speed(self, t):
+        """Commanded speed at time t (s since the trace started), rpm."""
+        return np.interp(t, self._t, self._v)
+
+    def __str__(self):
+        return (f'trace {self.name} ({len(self._t)} rows, {self._v.min():.0f}..{self._v.max():.0f} rpm)')
+
+
+def load_speed(profile: str = '', trace_file: str = ''):
+    """The speed source of a run: the trace file if one is given, else the profile."""
+    if trace_file:
+        return SpeedTrace.from_csv(trace_file)
+    return SpeedProfile.load(profile)
+
+
 class TimeJump(ValueError):
     """The clock moved backwards, or forward far beyond one timer period."""
 
@@ -138,7 +236,7 @@ class Playback:
     backward jump, once the clock has caught up again).
     """
 
-    def __init__(self, profile: SpeedProfile, hold_after_s: float, period_s: float):
+    def __init__(self, profile: SpeedProfile | SpeedTrace, hold_after_s: float, period_s: float):
         self.profile = profile
         self.end = profile.duration + hold_after_s
         self.max_step_s = max(JUMP_PERIODS * period_s, MIN_JUMP_S)

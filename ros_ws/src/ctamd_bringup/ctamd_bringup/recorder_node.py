@@ -7,6 +7,10 @@ arrive), as raw CDR bytes written straight to the bag — no decode, no copy.
 The suite's topics are recorded with the suite's types (:mod:`ctamd_bringup.recording`),
 whatever else publishes there; a publisher of another type is warned about
 (topic, type, node) and counted in the final report.
+With ``windowed`` on, the full-rate topics (``window_topics``) are kept only in
+windows around every Nth valve event and the user's ``window_times``, and
+decimated elsewhere (:class:`ctamd_bringup.recording.WindowedTopics`): a 600 s
+drive cycle stays well under 1 GB.
 Timestamps are the node clock (simulated time under use_sim_time), so a rerun
 gives the same bag.  Ctrl-C/SIGTERM close the bag; a crash leaves a bag that
 ``ros2 run ctamd_bringup bag_reindex BAG`` recovers.
@@ -23,7 +27,9 @@ from pathlib import Path
 import sys
 
 import rclpy
+from ctamd_interfaces.msg import ValveEvent
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
@@ -34,7 +40,7 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .recording import SUBSCRIBED_AT_START, TypeGuard, suite_type
+from .recording import SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_windows, suite_type
 
 
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
@@ -80,6 +86,8 @@ class Recorder(Node):
         n_topics = len(self.pending)
         self.bag = BagWriter(self.bag_path, suite_typestore(), flush_interval=cfg['flush_interval_s'])
         self._store_model(cfg['model_file'], model_overrides(cfg))
+        self.windows = self._windows(cfg)
+        self.events_topic = self.resolve_topic_name('valve_events')
         self.subs = []
         self.types: dict[str, str] = {}       # topic -> the type it is recorded as
         self.guard = TypeGuard()
@@ -92,6 +100,14 @@ class Recorder(Node):
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {n_topics} topics to {self.bag_path} '
                                f'({n_topics - len(self.pending)} subscribed, the rest on discovery)')
+
+    def _windows(self, cfg) -> WindowedTopics | None:
+        if not cfg['windowed']:
+            return None
+        return WindowedTopics(WindowConfig(
+            frozenset(self.resolve_topic_name(t) for t in cfg['window_topics']), cfg['window_every_n_events'],
+            cfg['window_pre_s'], cfg['window_post_s'], tuple(parse_windows(cfg['window_times'])),
+            cfg['decimate_period_s'], cfg['window_delay_s']))
 
     def _store_model(self, model_file: str, overrides: dict):
         try:
@@ -151,15 +167,32 @@ class Recorder(Node):
         self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def _write(self, topic: str, data: bytes):
-        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+        now = self.get_clock().now().nanoseconds
+        win = self.windows
+        if win is None:
+            self.bag.write(topic, now, data)
+            return
+        if topic == self.events_topic:
+            e = deserialize_message(data, ValveEvent)
+            win.event(e.start.sec + e.start.nanosec * 1e-9, e.header.stamp.sec + e.header.stamp.nanosec * 1e-9)
+        if win.windowed(topic):
+            for t, stamp, raw in win.offer(topic, now, data):
+                self.bag.write(t, stamp, raw)
+        else:
+            self.bag.write(topic, now, data)
 
     def close(self):
         with critical('closing the bag'):     # launch's follow-up signals wait for metadata.yaml
+            if self.windows is not None:
+                for t, stamp, raw in self.windows.flush():
+                    self.bag.write(t, stamp, raw)
             self.bag.close()
         total = sum(self.bag.counts.values())
         lines = '\n'.join(f'  {n:9d}  {t}' for t, n in sorted(self.bag.counts.items()))
         print(f'[recorder] closed {self.bag_path}: {total} messages\n{lines}\n'
               f'[recorder] {self.guard.report()}', flush=True)
+        if self.windows is not None:
+            print(f'[recorder] {self.windows.stats.report(self.windows.windows)}', flush=True)
 
 
 def main(args=None):

@@ -6,9 +6,15 @@ String, and every real DiagnosticArray was lost.  The suite's topics are
 recorded with the types the suite defines (:data:`TOPIC_TYPES`); a topic outside
 the table keeps the type of its first publisher.  A publisher of any other type
 is not recorded (DDS matches by type) and :class:`TypeGuard` reports it once.
+
+A long run records its full-rate topics only in windows (:class:`WindowedTopics`):
+around every Nth valve event and in windows the user sets, decimated elsewhere.
 """
 from __future__ import annotations
 
+import bisect
+from collections import deque
+from dataclasses import dataclass
 from typing import Iterable
 
 # The suite's topics and their types, by name without the leading '/' (relative names resolve in
@@ -30,6 +36,9 @@ TOPIC_TYPES = {
 # steps are in the bag.  The others wait for a publisher of their type, whose QoS they adopt.
 SUBSCRIBED_AT_START = frozenset(('actuator/state', 'actuator/command', 'engine/state', 'engine/command',
                                  'valve_events', 'controller_state', 'planned_trajectory'))
+
+# The suite's topics sent at (or near) the control rate: what a windowed recording thins out.
+WINDOWED_TOPICS = ('actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state')
 
 
 def suite_type(name: str) -> str | None:
@@ -62,3 +71,148 @@ class TypeGuard:
         """The final report's line: the count, then each one."""
         items = ''.join(f'\n  {t}: {n} [{ty}, recorded {rec}]' for (t, n, ty), rec in sorted(self.mismatched.items()))
         return f'mismatched publishers: {self.count}{items}'
+
+
+# -- full-rate windows -------------------------------------------------------------------------------
+
+def parse_windows(text: str) -> list[tuple[float, float]]:
+    """'10-10.5,300-301' → [(10.0, 10.5), (300.0, 301.0)] (simulated s); ValueError says which item is wrong."""
+    out = []
+    for item in filter(None, (x.strip() for x in (text or '').split(','))):
+        try:
+            a, b = (float(x) for x in item.split('-'))
+        except ValueError:
+            raise ValueError(f'window {item!r}: expected START-END in simulated seconds, e.g. 10-10.5') from None
+        if not (0.0 <= a < b) or b == float('inf'):
+            raise ValueError(f'window {item!r}: need 0 <= START < END (finite)')
+        out.append((a, b))
+    return out
+
+
+class Intervals:
+    """Disjoint, sorted [start, end] intervals (ns); adding one merges the overlapping ones."""
+
+    def __init__(self):
+        self.starts: list[int] = []
+        self.ends: list[int] = []
+
+    def add(self, t0: int, t1: int):
+        i = bisect.bisect_left(self.ends, t0)            # first interval that ends at or after t0
+        j = bisect.bisect_right(self.starts, t1)         # intervals i..j-1 overlap [t0, t1]
+        if i < j:
+            t0, t1 = min(t0, self.starts[i]), max(t1, self.ends[j - 1])
+        self.starts[i:j] = [t0]
+        self.ends[i:j] = [t1]
+
+    def __contains__(self, t: int) -> bool:
+        i = bisect.bisect_right(self.starts, t) - 1
+        return i >= 0 and t <= self.ends[i]
+
+    def __len__(self):
+        return len(self.starts)
+
+    def total(self) -> int:
+        return sum(b - a for a, b in zip(self.starts, self.ends))
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """Which messages of the full-rate topics a windowed recording keeps.
+
+    A message of a windowed topic is kept if its time lies in a window, else at
+    most one per ``decimate_period_s`` of simulated time per topic (0 = none
+    outside the windows).  Windows: every ``every_n_events``-th valve event
+    (from ``pre_s`` before the valve left its contact to ``post_s`` after it
+    landed) and the user's ``fixed`` windows.  The events come after their
+    transitions, so the messages wait ``delay_s`` (simulated) before the
+    decision; a window reaching further back is cut (counted as truncated).
+    """
+    topics: frozenset
+    every_n_events: int = 500
+    pre_s: float = 5e-3
+    post_s: float = 5e-3
+    fixed: tuple = ()
+    decimate_period_s: float = 0.01
+    delay_s: float = 0.1
+
+    def __post_init__(self):
+        if self.every_n_events < 0 or min(self.pre_s, self.post_s, self.decimate_period_s) < 0:
+            raise ValueError('window counts and times must be >= 0')
+        if self.delay_s <= 0:
+            raise ValueError('window_delay_s must be > 0')
+
+
+@dataclass
+class WindowStats:
+    events: int = 0
+    windows: int = 0           # event windows opened
+    truncated: int = 0         # ... whose start had already been decided for some topic
+    in_window: int = 0         # messages kept because they fell in a window
+    decimated: int = 0         # ... kept by the decimation
+    dropped: int = 0
+
+    def report(self, intervals: Intervals) -> str:
+        return (f'full-rate windows: {self.windows} from {self.events} valve events ({self.truncated} truncated), '
+                f'{len(intervals)} merged covering {intervals.total() * 1e-9:.3f} s simulated; windowed topics: '
+                f'{self.in_window} messages in windows, {self.decimated} decimated, {self.dropped} dropped')
+
+
+class WindowedTopics:
+    """The recorder's window logic (no rclpy): offer messages, tell it events, write what it releases."""
+
+    def __init__(self, cfg: WindowConfig):
+        self.cfg = cfg
+        self.windows = Intervals()
+        for a, b in cfg.fixed:
+            self.windows.add(round(a * 1e9), round(b * 1e9))
+        self.buffers: dict[str, deque] = {}
+        self.horizon: dict[str, int] = {}       # per topic: messages up to this time are decided
+        self.next_keep: dict[str, int] = {}     # per topic: the decimation's next slot start (ns)
+        self.stats = WindowStats()
+        self._delay = int(cfg.delay_s * 1e9)
+        self._period = int(cfg.decimate_period_s * 1e9)
+
+    def windowed(self, topic: str) -> bool:
+        return topic in self.cfg.topics
+
+    def event(self, start_s: float, end_s: float) -> bool:
+        """A valve event (left its contact at start_s, landed at end_s); True if it opened a window."""
+        self.stats.events += 1
+        n = self.cfg.every_n_events
+        if not n or (self.stats.events - 1) % n:
+            return False
+        t0, t1 = round((start_s - self.cfg.pre_s) * 1e9), round((end_s + self.cfg.post_s) * 1e9)
+        if any(h >= t0 for h in self.horizon.values()):
+            self.stats.truncated += 1
+        self.windows.add(t0, t1)
+        self.stats.windows += 1
+        return True
+
+    def offer(self, topic: str, t_ns: int, data) -> list:
+        """A message of a windowed topic; returns the (topic, t_ns, data) now decided to be kept."""
+        buf = self.buffers.setdefault(topic, deque())
+        buf.append((t_ns, data))
+        return self._release(topic, t_ns - self._delay)
+
+    def flush(self) -> list:
+        """At the end: decide every waiting message with the windows known."""
+        out = []
+        for topic in list(self.buffers):
+            out += self._release(topic, None)
+        return out
+
+    def _release(self, topic, until) -> list:
+        buf, out = self.buffers[topic], []
+        while buf and (until is None or buf[0][0] <= until):
+            t, data = buf.popleft()
+            self.horizon[topic] = t
+            if t in self.windows:
+                self.stats.in_window += 1
+                out.append((topic, t, data))
+            elif self._period and t >= self.next_keep.get(topic, 0):
+                self.next_keep[topic] = (t // self._period + 1) * self._period
+                self.stats.decimated += 1
+                out.append((topic, t, data))
+            else:
+                self.stats.dropped += 1
+        return out

@@ -1,4 +1,5 @@
 """Analysis of a synthetic plant trace with known answers."""
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -90,3 +91,61 @@ def test_supply_energy_follows_the_drive_topology():
     run = dataclasses.replace(run, params=dataclasses.replace(run.params, drive=DriveParams(topology='single_switch')))
     for e in recompute_events(run):
         assert e.supply_energy == pytest.approx((22.0 / 48.0) * 24.0 * 10 * 100 * DT, rel=1e-9)
+
+
+def _event(t, rpm, supply, ohmic=0.0):
+    return Event('cyl1_intake_a', 'intake', 'open', t, rpm, 1e-3, 3.5e-3, 0.1, 0.3, ohmic, float('nan'), supply,
+                 float('nan'))
+
+
+def test_band_energy_sums_events_per_band_over_the_time_in_the_band():
+    from ctamd_bringup.analysis import band_energy, band_of, energy_series
+    # 10 s: 4 s at 800 rpm, 3 s at 3000, 3 s at 6000 (engine state every 0.5 s)
+    engine_t = np.arange(0.0, 10.01, 0.5)
+    speed = np.where(engine_t < 4.0, 800.0, np.where(engine_t < 7.0, 3000.0, 6000.0))
+    events = [_event(1.0, 800.0, 0.1, 0.05), _event(2.0, 810.0, 0.1, 0.05), _event(5.0, 3000.0, 0.3, 0.1),
+              _event(8.0, 6000.0, 0.5, 0.2), _event(9.0, 5990.0, 0.5, 0.2), _event(9.5, 1000.0, 0.7)]
+    rows = {r['band'].split()[0]: r for r in band_energy(events, engine_t, speed)}
+    assert [r['band'] for r in band_energy([], engine_t, speed)][:5] == [
+        'idle <1000', 'low 1000-2500', 'mid 2500-4000', 'high 4000-5500', 'top >5500']
+    assert rows['idle']['time_s'] == pytest.approx(4.0) and rows['idle']['events'] == 2
+    assert rows['idle']['supply_energy_J'] == pytest.approx(0.2)
+    assert rows['idle']['mean_power_W'] == pytest.approx(0.2 / 4.0)
+    assert rows['idle']['mean_ohmic_power_W'] == pytest.approx(0.1 / 4.0)
+    assert rows['low']['events'] == 1 and rows['low']['time_s'] == 0.0      # 1000 rpm is in [1000, 2500)
+    assert np.isnan(rows['low']['mean_power_W'])
+    assert rows['mid']['mean_power_W'] == pytest.approx(0.3 / 3.0)
+    assert rows['top']['supply_energy_J'] == pytest.approx(1.0) and rows['top']['events'] == 2
+    assert rows['total']['supply_energy_J'] == pytest.approx(2.2) and rows['total']['time_s'] == pytest.approx(10.0)
+    assert rows['total']['mean_power_W'] == pytest.approx(0.22)
+    assert list(band_of([999.9, 1000.0, 5500.0, float('nan')])) == [0, 1, 4, -1]
+    t0, per_bin, cum, power = energy_series(events, 10.0, 2.0)
+    assert list(t0) == [0, 2, 4, 6, 8] and per_bin == pytest.approx([0.1, 0.1, 0.3, 0.0, 1.7])
+    assert cum[-1] == pytest.approx(2.2) and power == pytest.approx(per_bin / 2.0)
+
+
+def test_a_windowed_trace_is_recomputed_window_by_window():
+    """The synthetic run cut into windows: a transition whole inside one is found with the same
+    metrics; one whose drive began before its window began is left out."""
+    from ctamd_bringup.analysis import cross_check, full_rate_segments
+    run = _run()
+    full = recompute_events(run)
+    n = len(run.t)
+    # window 1: the opening (drive from step 190) and its dwell; a gap; window 2 starts after the
+    # closing's drive began (step 481), so it holds no whole transition; decimated samples between.
+    keep = np.zeros(n, bool)
+    keep[150:470] = True
+    keep[485:] = True
+    keep[::40] = True
+    idx = np.nonzero(keep)[0]
+    cut = dataclasses.replace(run, t=run.t[idx], lift=run.lift[idx], current=run.current[idx],
+                              voltage=run.voltage[idx], seated=run.seated[idx], at_stop=run.at_stop[idx],
+                              impact_v=run.impact_v[idx], impacts=run.impacts[idx])
+    segs = full_rate_segments(cut.t)
+    assert segs == [slice(4, 324), slice(325, 622)]      # the two windows (single decimated samples are no window)
+    ev = recompute_events(cut)
+    assert [e.direction for e in ev] == ['open']
+    assert ev[0].ohmic_loss == pytest.approx(full[0].ohmic_loss, rel=1e-9)
+    assert ev[0].t_5_95 == full[0].t_5_95 and ev[0].supply_energy == pytest.approx(full[0].supply_energy)
+    check = cross_check(match_events(full, ev))
+    assert check['pairs'] == 1 and check['ohmic_loss_J'] == pytest.approx(0.0, abs=1e-12)
