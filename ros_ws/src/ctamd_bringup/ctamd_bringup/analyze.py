@@ -80,9 +80,15 @@ def format_bands(rows) -> str:
     return '\n'.join(lines)
 
 
-def analyse(bag: Path, out: Path, params=None, echo=print) -> dict:
-    """Analyse one bag; returns the run, events, checks, summary and band rows."""
+def analyse(bag: Path, out: Path, params=None, echo=print, until: float | None = None) -> dict:
+    """Analyse one bag; returns the run, events, checks, summary and band rows.
+
+    ``until``: the energy table and plots end at this engine time (s): a trace's end, not the
+    steps the sim ran while the main job stopped it.
+    """
     run = load_run(bag, params)
+    if until is not None:
+        run = cut_run(run, until)
     measured = recompute_events(run)
     events = run.reported or measured
     pairs = match_events(run.reported, measured)
@@ -129,6 +135,17 @@ def analyse(bag: Path, out: Path, params=None, echo=print) -> dict:
          + ', '.join(str(p) for p in written))
     return {'run': run, 'events': events, 'measured': measured, 'pairs': pairs, 'summary': rows,
             'bands': bands, 'cross_check': check, 'windowed': windowed}
+
+
+def cut_run(run, until: float):
+    """The run up to engine time ``until`` (s): samples, engine states and events that start before it."""
+    import dataclasses
+    k = run.t <= until
+    e = run.engine_t <= until
+    return dataclasses.replace(
+        run, t=run.t[k], lift=run.lift[k], current=run.current[k], voltage=run.voltage[k], seated=run.seated[k],
+        at_stop=run.at_stop[k], impact_v=run.impact_v[k], impacts=run.impacts[k], engine_t=run.engine_t[e],
+        speed=run.speed[e], crank=run.crank[e], reported=[ev for ev in run.reported if ev.t_start < until])
 
 
 def run_label(bag: Path) -> str:
@@ -192,6 +209,7 @@ def main(argv=None):
     ap.add_argument('bags', nargs='+', type=Path, help='one bag, or two to compare')
     ap.add_argument('--out', type=Path, help='output folder (default: <bag>/analysis)')
     ap.add_argument('--params', type=Path, help='model YAML (default: the one stored in the bag)')
+    ap.add_argument('--until', type=float, help='analyse up to this engine time, s (e.g. the trace\'s end)')
     a = ap.parse_args(argv)
     if len(a.bags) > 2:
         ap.error('give one bag, or two to compare')
@@ -200,7 +218,7 @@ def main(argv=None):
         results = []
         for i, bag in enumerate(a.bags, 1):
             out = (a.out / f'{i}_{run_label(bag)}') if (a.out and len(a.bags) > 1) else (a.out or bag / 'analysis')
-            results.append(analyse(bag, out, params))
+            results.append(analyse(bag, out, params, until=a.until))
         if len(results) == 2:
             compare(*results, a.out or a.bags[0] / 'analysis')
     except (FileNotFoundError, ValueError) as e:

@@ -37,7 +37,9 @@ DEFAULT_PROFILE = '1500:0.16,3000:0.08,6000~0.1,6000:0.1'
 
 
 ECHOED = re.compile(r'\]:? (t=.*|playing .*|profile finished.*)$')
-TRACE_WINDOWS_EVERY = 500     # --trace: a full-rate window around every 500th valve event (about 1 GB per 600 s)
+# --trace: a full-rate window (about 25 ms, 40 MB/s) around every 2000th valve event (a 600 s drive cycle has
+# about 540,000): about 270 MB of windows in a bag of about 0.7 GB (docs/running.md).
+TRACE_WINDOWS_EVERY = 2000
 
 
 def _follow(follower: LogFollower, bar: ProgressBar, echo_steps: bool):
@@ -197,7 +199,8 @@ def _main(a, params, out: Path, signals: StopSignals) -> int:
         bags.append(bag)
     try:
         from .analyze import analyse, compare
-        results = [analyse(bag, bag.parent / 'analysis') for bag in bags]
+        until = load_speed('', str(a.trace)).duration if a.trace else None
+        results = [analyse(bag, bag.parent / 'analysis', until=until) for bag in bags]
         if len(results) == 2:
             compare(*results, out / 'compare')
     except KeyboardInterrupt as e:

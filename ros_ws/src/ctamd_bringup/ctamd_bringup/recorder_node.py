@@ -40,7 +40,8 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .recording import SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_windows, suite_type
+from .recording import SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_window_topics,
+                        parse_windows, suite_type
 
 
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
@@ -104,10 +105,12 @@ class Recorder(Node):
     def _windows(self, cfg) -> WindowedTopics | None:
         if not cfg['windowed']:
             return None
+        names, periods = parse_window_topics(cfg['window_topics'])
         return WindowedTopics(WindowConfig(
-            frozenset(self.resolve_topic_name(t) for t in cfg['window_topics']), cfg['window_every_n_events'],
+            frozenset(self.resolve_topic_name(t) for t in names), cfg['window_every_n_events'],
             cfg['window_pre_s'], cfg['window_post_s'], tuple(parse_windows(cfg['window_times'])),
-            cfg['decimate_period_s'], cfg['window_delay_s']))
+            cfg['decimate_period_s'], cfg['window_delay_s'],
+            tuple((self.resolve_topic_name(t), s) for t, s in periods.items())))
 
     def _store_model(self, model_file: str, overrides: dict):
         try:

@@ -37,8 +37,10 @@ TOPIC_TYPES = {
 SUBSCRIBED_AT_START = frozenset(('actuator/state', 'actuator/command', 'engine/state', 'engine/command',
                                  'valve_events', 'controller_state', 'planned_trajectory'))
 
-# The suite's topics sent at (or near) the control rate: what a windowed recording thins out.
-WINDOWED_TOPICS = ('actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state')
+# The suite's topics sent at (or near) the control rate, and the plans (a drive cycle replans all
+# the time, 20 kB each: one a second outside the windows): what a windowed recording thins out.
+WINDOWED_TOPICS = ('actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state',
+                   'planned_trajectory@1.0')
 
 
 def suite_type(name: str) -> str | None:
@@ -74,6 +76,25 @@ class TypeGuard:
 
 
 # -- full-rate windows -------------------------------------------------------------------------------
+
+def parse_window_topics(items) -> tuple[list[str], dict[str, float]]:
+    """['actuator/state', 'planned_trajectory@1.0'] → the names, and each 'name@S' name's own decimation period (s)."""
+    names, periods = [], {}
+    for item in items:
+        name, at, period = str(item).partition('@')
+        name = name.strip()
+        if not name:
+            continue
+        names.append(name)
+        if at:
+            try:
+                periods[name] = float(period)
+            except ValueError:
+                raise ValueError(f'window topic {item!r}: expected NAME or NAME@SECONDS') from None
+            if not periods[name] >= 0:
+                raise ValueError(f'window topic {item!r}: the period must be >= 0 s')
+    return names, periods
+
 
 def parse_windows(text: str) -> list[tuple[float, float]]:
     """'10-10.5,300-301' → [(10.0, 10.5), (300.0, 301.0)] (simulated s); ValueError says which item is wrong."""
@@ -121,7 +142,7 @@ class WindowConfig:
 
     A message of a windowed topic is kept if its time lies in a window, else at
     most one per ``decimate_period_s`` of simulated time per topic (0 = none
-    outside the windows).  Windows: every ``every_n_events``-th valve event
+    outside the windows; ``periods`` gives a topic its own).  Windows: every ``every_n_events``-th valve event
     (from ``pre_s`` before the valve left its contact to ``post_s`` after it
     landed) and the user's ``fixed`` windows.  The events come after their
     transitions, so the messages wait ``delay_s`` (simulated) before the
@@ -134,6 +155,7 @@ class WindowConfig:
     fixed: tuple = ()
     decimate_period_s: float = 0.01
     delay_s: float = 0.1
+    periods: tuple = ()          # (topic, decimation period s) pairs: a topic's own period
 
     def __post_init__(self):
         if self.every_n_events < 0 or min(self.pre_s, self.post_s, self.decimate_period_s) < 0:
@@ -170,7 +192,8 @@ class WindowedTopics:
         self.next_keep: dict[str, int] = {}     # per topic: the decimation's next slot start (ns)
         self.stats = WindowStats()
         self._delay = int(cfg.delay_s * 1e9)
-        self._period = int(cfg.decimate_period_s * 1e9)
+        self._period = round(cfg.decimate_period_s * 1e9)
+        self._periods = {t: round(s * 1e9) for t, s in cfg.periods}
 
     def windowed(self, topic: str) -> bool:
         return topic in self.cfg.topics
@@ -203,14 +226,15 @@ class WindowedTopics:
 
     def _release(self, topic, until) -> list:
         buf, out = self.buffers[topic], []
+        period = self._periods.get(topic, self._period)
         while buf and (until is None or buf[0][0] <= until):
             t, data = buf.popleft()
             self.horizon[topic] = t
             if t in self.windows:
                 self.stats.in_window += 1
                 out.append((topic, t, data))
-            elif self._period and t >= self.next_keep.get(topic, 0):
-                self.next_keep[topic] = (t // self._period + 1) * self._period
+            elif period and t >= self.next_keep.get(topic, 0):
+                self.next_keep[topic] = (t // period + 1) * period
                 self.stats.decimated += 1
                 out.append((topic, t, data))
             else:

@@ -12,7 +12,7 @@ def test_ctrl_c_during_the_analysis_is_a_clear_message(tmp_path, monkeypatch, ca
     bag = tmp_path / 'run' / 'nelder_mead' / 'bag'
     monkeypatch.setattr(engine, 'run_once', lambda run_dir, **kw: ('done', bag))
 
-    def analyse(bag, out):
+    def analyse(bag, out, **kw):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(analyze, 'analyse', analyse)

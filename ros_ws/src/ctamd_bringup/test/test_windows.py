@@ -60,3 +60,20 @@ def test_intervals_merge_and_windows_parse():
     for bad in ('10', '10-5', 'a-b', '-1-2'):
         with pytest.raises(ValueError):
             parse_windows(bad)
+
+
+def test_a_topic_can_have_its_own_decimation_period():
+    from ctamd_bringup.recording import parse_window_topics
+    names, periods = parse_window_topics(['actuator/state', 'planned_trajectory@1.0', ' '])
+    assert names == ['actuator/state', 'planned_trajectory'] and periods == {'planned_trajectory': 1.0}
+    for bad in ('plans@x', 'plans@-1'):
+        with pytest.raises(ValueError):
+            parse_window_topics([bad])
+    cfg = WindowConfig(frozenset({'/a', '/plans'}), every_n_events=0, decimate_period_s=0.01, delay_s=0.01,
+                       periods=(('/plans', 0.1),))
+    w, kept = WindowedTopics(cfg), []
+    for k in range(1000):                # 1 s at 1 kHz on both
+        for topic in ('/a', '/plans'):
+            kept += w.offer(topic, k * MS, b'')
+    kept += w.flush()
+    assert sum(t == '/a' for t, _, _ in kept) == 100 and sum(t == '/plans' for t, _, _ in kept) == 10
