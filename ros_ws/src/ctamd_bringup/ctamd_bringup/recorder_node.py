@@ -40,8 +40,8 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .recording import SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_window_topics,
-                        parse_windows, suite_type
+from .recording import (SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_window_topics,
+                        parse_windows, suite_type)
 
 
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
