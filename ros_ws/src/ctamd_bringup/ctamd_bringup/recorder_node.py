@@ -40,8 +40,8 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .recording import (SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, parse_window_topics,
-                        parse_windows, suite_type)
+from .recording import (SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics, header_stamp_ns,
+                        parse_window_topics, parse_windows, suite_type)
 
 
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node info has not arrived
@@ -179,7 +179,10 @@ class Recorder(Node):
             e = deserialize_message(data, ValveEvent)
             win.event(e.start.sec + e.start.nanosec * 1e-9, e.header.stamp.sec + e.header.stamp.nanosec * 1e-9)
         if win.windowed(topic):
-            for t, stamp, raw in win.offer(topic, now, data):
+            # Windows are decided on the message's own stamp: the node clock (/clock, maybe decimated)
+            # can lag the engine's steps.
+            stamp = header_stamp_ns(data)
+            for t, stamp, raw in win.offer(topic, now if stamp is None else stamp, data, bag_ns=now):
                 self.bag.write(t, stamp, raw)
         else:
             self.bag.write(topic, now, data)

@@ -13,6 +13,7 @@ around every Nth valve event and in windows the user sets, decimated elsewhere.
 from __future__ import annotations
 
 import bisect
+import struct
 from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
@@ -76,6 +77,15 @@ class TypeGuard:
 
 
 # -- full-rate windows -------------------------------------------------------------------------------
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The std_msgs/Header stamp (ns) at the start of a serialized message (CDR, either byte order),
+    read without decoding the message; None if it is too short."""
+    if len(data) < 12:
+        return None
+    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
+
 
 def parse_window_topics(items) -> tuple[list[str], dict[str, float]]:
     """['actuator/state', 'planned_trajectory@1.0'] → the names, and each 'name@S' name's own decimation period (s)."""
@@ -211,10 +221,11 @@ class WindowedTopics:
         self.stats.windows += 1
         return True
 
-    def offer(self, topic: str, t_ns: int, data) -> list:
-        """A message of a windowed topic; returns the (topic, t_ns, data) now decided to be kept."""
+    def offer(self, topic: str, t_ns: int, data, bag_ns: int | None = None) -> list:
+        """A message of a windowed topic, stamped t_ns (its header: what the windows are decided on);
+        returns the (topic, bag time, data) now decided to be kept (bag time: ``bag_ns``, else t_ns)."""
         buf = self.buffers.setdefault(topic, deque())
-        buf.append((t_ns, data))
+        buf.append((t_ns, t_ns if bag_ns is None else bag_ns, data))
         return self._release(topic, t_ns - self._delay)
 
     def flush(self) -> list:
@@ -228,15 +239,15 @@ class WindowedTopics:
         buf, out = self.buffers[topic], []
         period = self._periods.get(topic, self._period)
         while buf and (until is None or buf[0][0] <= until):
-            t, data = buf.popleft()
+            t, bag_t, data = buf.popleft()
             self.horizon[topic] = t
             if t in self.windows:
                 self.stats.in_window += 1
-                out.append((topic, t, data))
+                out.append((topic, bag_t, data))
             elif period and t >= self.next_keep.get(topic, 0):
                 self.next_keep[topic] = (t // period + 1) * period
                 self.stats.decimated += 1
-                out.append((topic, t, data))
+                out.append((topic, bag_t, data))
             else:
                 self.stats.dropped += 1
         return out

@@ -77,3 +77,19 @@ def test_a_topic_can_have_its_own_decimation_period():
             kept += w.offer(topic, k * MS, b'')
     kept += w.flush()
     assert sum(t == '/a' for t, _, _ in kept) == 100 and sum(t == '/plans' for t, _, _ in kept) == 10
+
+
+def test_the_header_stamp_is_read_from_the_serialized_message():
+    from builtin_interfaces.msg import Time
+    from ctamd_interfaces.msg import ActuatorState
+    from rclpy.serialization import serialize_message
+
+    from ctamd_bringup.recording import header_stamp_ns
+    msg = ActuatorState()
+    msg.header.stamp = Time(sec=12, nanosec=345_678_901)
+    msg.valve_names = ['a', 'b']
+    assert header_stamp_ns(serialize_message(msg)) == 12_345_678_901
+    assert header_stamp_ns(b'\x00\x01') is None
+    # the bag keeps the receipt time it was given; the windows go by the stamp
+    w = WindowedTopics(WindowConfig(frozenset({'/a'}), every_n_events=0, fixed=((0.0, 1.0),), delay_s=0.001))
+    assert w.offer('/a', 5 * MS, b'm', bag_ns=7 * MS) == [] and w.flush() == [('/a', 7 * MS, b'm')]
