@@ -16,7 +16,7 @@ recorder:
     discovery_period_s: 0.05                # wall time between looks for new publishers [s] (0.001 … 60.0)
     depth: 2000                             # subscription queue depth (keeps bursts lossless) (1 … 1000000)
     windowed: false                         # record window_topics at full rate only in windows, decimated elsewhere (false: every topic at full rate)
-    window_topics: ['actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state', 'planned_trajectory@1.0']  # the topics windowed recording thins out; NAME@S gives one its own decimation period (e.g. 'planned_trajectory@1.0')
+    window_topics: ['actuator/state', 'actuator/command', 'controller_state', 'joint_states', 'engine/state', 'planned_trajectory@1.0']  # the topics windowed recording thins out; NAME@S: that topic only decimated, one message per S simulated seconds, windows or not (e.g. 'planned_trajectory@1.0')
     window_every_n_events: 500              # a window around every Nth valve event (0 = none) (0 … 1000000000)
     window_pre_s: 0.005                     # a window starts this long before its valve leaves its contact [s] (0.0 … 10.0)
     window_post_s: 0.005                    # a window ends this long after its valve lands [s] (0.0 … 10.0)

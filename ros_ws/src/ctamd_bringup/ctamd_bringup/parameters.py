@@ -27,8 +27,8 @@ RECORDER = Schema('recorder', (
     # Windowed recording (a long run): the full-rate topics only around sampled events, decimated elsewhere.
     Param('windowed', False, 'record window_topics at full rate only in windows, decimated elsewhere (false: every '
           'topic at full rate)'),
-    Param('window_topics', list(WINDOWED_TOPICS), "the topics windowed recording thins out; NAME@S gives one its own "
-          "decimation period (e.g. 'planned_trajectory@1.0')"),
+    Param('window_topics', list(WINDOWED_TOPICS), "the topics windowed recording thins out; NAME@S: that topic only "
+          "decimated, one message per S simulated seconds, windows or not (e.g. 'planned_trajectory@1.0')"),
     Param('window_every_n_events', 500, 'a window around every Nth valve event (0 = none)', lo=0, hi=10 ** 9),
     Param('window_pre_s', 5e-3, 'a window starts this long before its valve leaves its contact', unit='s',
           lo=0.0, hi=10.0),

@@ -152,7 +152,8 @@ class WindowConfig:
 
     A message of a windowed topic is kept if its time lies in a window, else at
     most one per ``decimate_period_s`` of simulated time per topic (0 = none
-    outside the windows; ``periods`` gives a topic its own).  Windows: every ``every_n_events``-th valve event
+    outside the windows); a topic in ``periods`` is only decimated, at its own
+    period, windows or not (the plans: 20 kB each, and not needed at full rate).  Windows: every ``every_n_events``-th valve event
     (from ``pre_s`` before the valve left its contact to ``post_s`` after it
     landed) and the user's ``fixed`` windows.  The events come after their
     transitions, so the messages wait ``delay_s`` (simulated) before the
@@ -238,10 +239,11 @@ class WindowedTopics:
     def _release(self, topic, until) -> list:
         buf, out = self.buffers[topic], []
         period = self._periods.get(topic, self._period)
+        windowed = topic not in self._periods          # a topic with its own period: decimated only
         while buf and (until is None or buf[0][0] <= until):
             t, bag_t, data = buf.popleft()
             self.horizon[topic] = t
-            if t in self.windows:
+            if windowed and t in self.windows:
                 self.stats.in_window += 1
                 out.append((topic, bag_t, data))
             elif period and t >= self.next_keep.get(topic, 0):

@@ -70,13 +70,15 @@ def test_a_topic_can_have_its_own_decimation_period():
         with pytest.raises(ValueError):
             parse_window_topics([bad])
     cfg = WindowConfig(frozenset({'/a', '/plans'}), every_n_events=0, decimate_period_s=0.01, delay_s=0.01,
-                       periods=(('/plans', 0.1),))
+                       periods=(('/plans', 0.1),), fixed=((0.5, 0.6),))
     w, kept = WindowedTopics(cfg), []
     for k in range(1000):                # 1 s at 1 kHz on both
         for topic in ('/a', '/plans'):
             kept += w.offer(topic, k * MS, b'')
     kept += w.flush()
-    assert sum(t == '/a' for t, _, _ in kept) == 100 and sum(t == '/plans' for t, _, _ in kept) == 10
+    # /a: one per 10 ms slot before the window (50), all 101 in it (0.5 .. 0.6 s), then 601 ms (its slot's
+    # first outside) and 610 .. 990 ms (39); /plans: one per 0.1 s, the window or not
+    assert sum(t == '/a' for t, _, _ in kept) == 50 + 101 + 1 + 39 and sum(t == '/plans' for t, _, _ in kept) == 10
 
 
 def test_the_header_stamp_is_read_from_the_serialized_message():
