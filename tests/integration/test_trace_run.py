@@ -21,9 +21,11 @@ STEPS = int(DURATION * 20000)
 def trace_run(tmp_path_factory, engine_yaml):
     d = tmp_path_factory.mktemp('trace')
     (d / 'short.csv').write_text(TRACE)
-    cmd = [str(executable_path('ctamd_bringup', 'engine')), '--trace', str(d / 'short.csv'), '--windows', '16',
+    cmd = [str(executable_path('ctamd_bringup', 'engine')), '--trace', str(d / 'short.csv'), '--windows', '64',
            '--params', str(engine_yaml), '--out', str(d / 'run'), '--timeout', '1500']
     proc = subprocess.run(cmd, env=ros_env(), capture_output=True, text=True, timeout=1700)
+    (d / 'engine.out').write_text(proc.stdout + proc.stderr)
+    print(proc.stdout[-4000:])        # shown when the test fails
     return proc, d / 'run' / 'nelder_mead'
 
 
@@ -34,16 +36,17 @@ def test_a_trace_run_is_windowed_and_its_energy_is_reported_per_band(trace_run):
     out = proc.stdout
     assert 'real-time factor' in out and f'/{DURATION:.2f} s engine' in out          # the progress bar
     run = load_run(run_dir / 'bag')
-    # windowed: full rate only around every 16th event (and decimated between), not every step
+    # windowed: full rate only around every 64th event (about 4 windows of ~25 ms) and decimated between
     n_state = run.counts['/actuator/state']
-    assert 0 < n_state < 0.9 * STEPS, n_state
+    assert 0 < n_state < 0.5 * STEPS, n_state
     assert 'full-rate windows' in out and 'max differences' in out
     with open(run_dir / 'analysis' / 'bands.csv') as f:
         bands = {r['band']: r for r in csv.DictReader(f)}
     with open(run_dir / 'analysis' / 'events.csv') as f:
         events = list(csv.DictReader(f))
     total = bands['total']
-    assert int(total['events']) == len(events) == len(run.reported) > 0
+    # the analysis ends at the trace's end (the sim ran on while the main job stopped it)
+    assert int(total['events']) == len(events) == len([e for e in run.reported if e.t_start < DURATION]) > 0
     assert float(total['supply_energy_J']) == pytest.approx(sum(float(e['supply_energy']) for e in events))
     assert float(total['time_s']) == pytest.approx(DURATION, rel=0.05)
     # 1500 rpm then 3000 rpm: the low and mid bands hold every event and all the time

@@ -12,6 +12,7 @@ The two are matched by valve and start time so a run can check its driver.
 """
 from __future__ import annotations
 
+import bisect
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -235,16 +236,27 @@ def _next_drive_start(drive, k, stop):
 
 
 def match_events(reported: list[Event], measured: list[Event], tol: float = 2e-3):
-    """Pairs (reported, measured) of the same valve and direction starting within tol seconds."""
+    """Pairs (reported, measured) of the same valve and direction starting within tol seconds: each report
+    takes the nearest measured transition not taken yet (sorted and bisected: a drive cycle has ~10⁵ reports)."""
     pairs, pool = [], defaultdict(list)
-    for m in measured:
+    for m in sorted(measured, key=lambda m: m.t_start):
         pool[(m.valve, m.direction)].append(m)
+    starts = {k: [m.t_start for m in v] for k, v in pool.items()}
+    taken = {k: [False] * len(v) for k, v in pool.items()}
     for r in reported:
-        cands = pool[(r.valve, r.direction)]
-        best = min(cands, key=lambda m: abs(m.t_start - r.t_start), default=None)
-        if best is not None and abs(best.t_start - r.t_start) <= tol:
-            cands.remove(best)
-            pairs.append((r, best))
+        key = (r.valve, r.direction)
+        if key not in pool:
+            continue
+        ts, used = starts[key], taken[key]
+        i = bisect.bisect_left(ts, r.t_start - tol)
+        best = None
+        while i < len(ts) and ts[i] <= r.t_start + tol:
+            if not used[i] and (best is None or abs(ts[i] - r.t_start) < abs(ts[best] - r.t_start)):
+                best = i
+            i += 1
+        if best is not None:
+            used[best] = True
+            pairs.append((r, pool[key][best]))
     return pairs
 
 

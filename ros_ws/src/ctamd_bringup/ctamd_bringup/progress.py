@@ -89,8 +89,9 @@ class ProgressBar:
         rate = self.rate
         left = (self.total - self.engine_s) / rate if rate and rate > 0 else float('nan')
         eta = f', ETA {_duration(left)}' if left == left else ''
+        rates = f'real-time factor {rate:.3g} (now {self.rate_now:.3g})' if rate > 0 else 'real-time factor -'
         return (f'[engine] {self.label}|{"#" * fill}{"." * (WIDTH - fill)}| {self.engine_s:.2f}/{self.total:.2f} s '
-                f'engine ({100 * frac:3.0f} %), real-time factor {rate:.3g} (now {self.rate_now:.3g}){eta}')
+                f'engine ({100 * frac:3.0f} %), {rates}{eta}')
 
     def echo(self, line: str):
         """Print a line above the bar (a terminal's bar is redrawn under it)."""
