@@ -367,14 +367,17 @@ def _energy_row(band, time_s, n, sup, ohm) -> dict:
 
 
 def energy_series(events: list[Event], t_end: float, bin_s: float = 1.0):
-    """(bin starts, supply energy per bin J, cumulative supply energy J, mean power per bin W) over [0, t_end)."""
+    """(bin starts, supply energy per bin J, cumulative supply energy J at the bin ends, mean power per bin W)
+    over [0, t_end); the last bin may be shorter (it ends at t_end)."""
     n = max(int(np.ceil(t_end / bin_s)), 1)
     per_bin = np.zeros(n)
     ts = np.array([e.t_start for e in events], float)
     sup = np.nan_to_num(np.array([e.supply_energy for e in events], float))
     k = np.clip((ts // bin_s).astype(int), 0, n - 1) if ts.size else np.zeros(0, int)
     np.add.at(per_bin, k, sup)
-    return np.arange(n) * bin_s, per_bin, np.cumsum(per_bin), per_bin / bin_s
+    starts = np.arange(n) * bin_s
+    width = np.maximum(np.minimum(starts + bin_s, t_end) - starts, 1e-12)    # the last bin ends at t_end
+    return starts, per_bin, np.cumsum(per_bin), per_bin / width
 
 
 def cross_check(pairs) -> dict:

@@ -127,10 +127,10 @@ def plot_energy_vs_time(runs: dict, out: Path) -> Path:
     fig, ax = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
     for label, (run, events) in runs.items():
         t0, _, cum, power = energy_series(events, t_end, bin_s)
+        ends = np.minimum(t0 + bin_s, t_end)
         ax[0].plot(run.engine_t, run.speed, lw=0.8, label=label)
-        ax[1].plot(t0 + bin_s, cum, label=f'{label}: {cum[-1]:.1f} J' if len(cum) else label)
-        ax[2].step(t0, power, where='post', lw=0.9, label=f'{label}: mean {cum[-1] / t_end:.1f} W'
-                   if len(cum) and t_end > 0 else label)
+        ax[1].plot(np.r_[0.0, ends], np.r_[0.0, cum], label=f'{label}: {cum[-1]:.3g} J')
+        ax[2].stairs(power, np.r_[t0, ends[-1]], lw=0.9, label=f'{label}: mean {cum[-1] / t_end:.3g} W')
     for edge in BAND_EDGES:
         ax[0].axhline(edge, color='0.7', lw=0.6, ls=':')
     ax[0].set_ylabel('engine speed [rpm]')
