@@ -48,7 +48,6 @@ def _follow(follower: LogFollower, bar: ProgressBar, echo_steps: bool):
         t = progress_time(line)
         if t is not None:
             bar.update(t)
-            continue
         m = ECHOED.search(line)
         if m and (echo_steps or not m.group(1).startswith('t=')):
             bar.echo(f'[engine] {m.group(1)}')

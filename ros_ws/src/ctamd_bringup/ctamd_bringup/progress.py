@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-PROGRESS = re.compile(r'progress t=([0-9.eE+-]+) s')
+PROGRESS = re.compile(r'(?:progress t=|profile finished at t=)([0-9.eE+-]+) s')
 WIDTH = 24
 
 

@@ -51,3 +51,4 @@ def test_log_follower_reads_new_whole_lines_and_progress_times(tmp_path):
     with open(log, 'a') as fh:
         fh.write(' a line\n')
     assert f.new_lines() == ['[INFO] half a line'] and progress_time('[INFO] half a line') is None
+    assert progress_time('[speed_profile]: profile finished at t=600.000 s') == 600.0
