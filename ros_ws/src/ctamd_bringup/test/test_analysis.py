@@ -149,3 +149,18 @@ def test_a_windowed_trace_is_recomputed_window_by_window():
     assert ev[0].t_5_95 == full[0].t_5_95 and ev[0].supply_energy == pytest.approx(full[0].supply_energy)
     check = cross_check(match_events(full, ev))
     assert check['pairs'] == 1 and check['ohmic_loss_J'] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_run_cut_at_the_trace_end_and_two_runs_compared_per_band():
+    from ctamd_bringup.analysis import band_energy
+    from ctamd_bringup.analyze import compare_bands, cut_run
+    run = dataclasses.replace(_run(), reported=[_event(0.01, 6000.0, 1.0), _event(0.03, 6000.0, 2.0)])
+    cut = cut_run(run, 0.02)
+    assert cut.t[-1] <= 0.02 and cut.engine_t[-1] <= 0.02 and len(cut.lift) == len(cut.t)
+    assert [e.t_start for e in cut.reported] == [0.01]
+    a = band_energy(run.reported, [0.0, 1.0], [6000.0, 6000.0])
+    b = band_energy([_event(0.01, 6000.0, 4.0)], [0.0, 1.0], [6000.0, 6000.0])
+    rows = {r['band']: r for r in compare_bands(a, b)}
+    assert rows['total']['energy_a_J'] == 3.0 and rows['total']['energy_b_J'] == 4.0
+    assert rows['top >5500']['a_over_b'] == pytest.approx(0.75) and rows['top >5500']['power_b_W'] == 4.0
+    assert np.isnan(rows['idle <1000']['a_over_b'])
