@@ -82,6 +82,7 @@ class Run:
     reported: list           # Event from valve_events
     plans: list              # dicts of planned trajectories
     counts: dict             # topic → messages in the bag
+    profile_start: float = float('nan')   # s, stamp of the first engine/command: when the profile/trace began
 
 
 def _stamp(h):
@@ -93,6 +94,7 @@ def load_run(path: str | Path, params: SuiteParams | None = None) -> Run:
     cols = defaultdict(list)
     eng = defaultdict(list)
     reported, plans, counts = [], [], {}
+    profile_start = float('nan')
     with open_reader(path) as r:
         if params is None:
             params = _params_from_bag(r)
@@ -120,6 +122,8 @@ def load_run(path: str | Path, params: SuiteParams | None = None) -> Run:
                     m.t_5_95, m.t_5_95_limit or lim.t_5_95(m.engine_speed_rpm), m.landing_velocity,
                     m.landing_velocity_limit or lim.landing_velocity_max, m.ohmic_loss, m.planned_ohmic_loss,
                     m.supply_energy, m.max_tracking_error, m.method))
+            elif topic.endswith('engine/command') and profile_start != profile_start:
+                profile_start = _stamp(r.deserialize(raw, conn.msgtype).header)
             elif topic.endswith('planned_trajectory'):
                 m = r.deserialize(raw, conn.msgtype)
                 plans.append({'kind': m.valve_kind, 'direction': m.direction, 'method': m.method,
@@ -136,7 +140,7 @@ def load_run(path: str | Path, params: SuiteParams | None = None) -> Run:
     return Run(path, params, valves, a['t'], a['lift'], a['current'], a['voltage'], a['seated'].astype(bool),
                a['at_stop'].astype(bool), a['last_impact_velocity'], a['impact_count'],
                np.asarray(eng['t']), np.asarray(eng['speed']), np.asarray(eng['crank']),
-               reported, plans, counts)
+               reported, plans, counts, profile_start)
 
 
 def _params_from_bag(reader) -> SuiteParams:
@@ -366,12 +370,12 @@ def _energy_row(band, time_s, n, sup, ohm) -> dict:
             'mean_ohmic_power_W': o / time_s if time_s > 0 else float('nan')}
 
 
-def energy_series(events: list[Event], t_end: float, bin_s: float = 1.0):
+def energy_series(events: list[Event], t_end: float, bin_s: float = 1.0, t0: float = 0.0):
     """(bin starts, supply energy per bin J, cumulative supply energy J at the bin ends, mean power per bin W)
-    over [0, t_end); the last bin may be shorter (it ends at t_end)."""
+    over [0, t_end) of time since ``t0``; the last bin may be shorter (it ends at t_end)."""
     n = max(int(np.ceil(t_end / bin_s)), 1)
     per_bin = np.zeros(n)
-    ts = np.array([e.t_start for e in events], float)
+    ts = np.array([e.t_start for e in events], float) - t0
     sup = np.nan_to_num(np.array([e.supply_energy for e in events], float))
     k = np.clip((ts // bin_s).astype(int), 0, n - 1) if ts.size else np.zeros(0, int)
     np.add.at(per_bin, k, sup)

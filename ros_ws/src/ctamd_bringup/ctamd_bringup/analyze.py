@@ -83,12 +83,14 @@ def format_bands(rows) -> str:
 def analyse(bag: Path, out: Path, params=None, echo=print, until: float | None = None) -> dict:
     """Analyse one bag; returns the run, events, checks, summary and band rows.
 
-    ``until``: the energy table and plots end at this engine time (s): a trace's end, not the
-    steps the sim ran while the main job stopped it.
+    ``until``: the energy table and plots end this long (s) after the profile began (its first
+    engine command; the sim's clock starts a little earlier): a trace's end, not the steps the
+    sim ran while the main job stopped it.
     """
     run = load_run(bag, params)
     if until is not None:
-        run = cut_run(run, until)
+        start = run.profile_start if run.profile_start == run.profile_start else 0.0
+        run = cut_run(run, start + until)
     measured = recompute_events(run)
     events = run.reported or measured
     pairs = match_events(run.reported, measured)
@@ -209,7 +211,8 @@ def main(argv=None):
     ap.add_argument('bags', nargs='+', type=Path, help='one bag, or two to compare')
     ap.add_argument('--out', type=Path, help='output folder (default: <bag>/analysis)')
     ap.add_argument('--params', type=Path, help='model YAML (default: the one stored in the bag)')
-    ap.add_argument('--until', type=float, help='analyse up to this engine time, s (e.g. the trace\'s end)')
+    ap.add_argument('--until', type=float,
+                    help="analyse up to this long after the profile began, s (e.g. the trace's duration)")
     a = ap.parse_args(argv)
     if len(a.bags) > 2:
         ap.error('give one bag, or two to compare')

@@ -119,24 +119,36 @@ def series_bin(t_end: float) -> float:
     return max(t_end / 150.0, 0.1)
 
 
+def _start(run: Run) -> float:
+    return run.profile_start if run.profile_start == run.profile_start else 0.0
+
+
 def plot_energy_vs_time(runs: dict, out: Path) -> Path:
-    """runs: label → (Run, events).  Engine speed, cumulative electrical energy and mean power against time."""
-    t_end = max((float(r.engine_t[-1]) if len(r.engine_t) else max((e.t_start for e in ev), default=1.0))
-                for r, ev in runs.values())
+    """runs: label → (Run, events).  Engine speed, cumulative electrical energy and mean power against the
+    time since each run's profile began (so two runs line up)."""
+    def end(run, events):
+        last = run.engine_t[-1] if len(run.engine_t) else max((e.t_start for e in events), default=1.0)
+        return float(last) - _start(run)
+    t_end = max(end(r, ev) for r, ev in runs.values())
     bin_s = series_bin(t_end)
     fig, ax = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
+    peaks = []
     for label, (run, events) in runs.items():
-        t0, _, cum, power = energy_series(events, t_end, bin_s)
+        t0, _, cum, power = energy_series(events, t_end, bin_s, t0=_start(run))
         ends = np.minimum(t0 + bin_s, t_end)
-        ax[0].plot(run.engine_t, run.speed, lw=0.8, label=label)
+        ax[0].plot(run.engine_t - _start(run), run.speed, lw=0.8, label=label)
         ax[1].plot(np.r_[0.0, ends], np.r_[0.0, cum], label=f'{label}: {cum[-1]:.3g} J')
         ax[2].stairs(power, np.r_[t0, ends[-1]], lw=0.9, label=f'{label}: mean {cum[-1] / t_end:.3g} W')
+        peaks.append(cum[-1])
+    if len(peaks) > 1 and min(peaks) > 0 and max(peaks) / min(peaks) > 20:     # one run dwarfs the other
+        for a in ax[1:]:
+            a.set_yscale('log')
     for edge in BAND_EDGES:
         ax[0].axhline(edge, color='0.7', lw=0.6, ls=':')
     ax[0].set_ylabel('engine speed [rpm]')
     ax[1].set_ylabel('electrical energy [J]\n(cumulative, from the supply)')
     ax[2].set_ylabel(f'mean power [W]\n(per {bin_s:.3g} s)')
-    ax[2].set_xlabel('engine time [s]')
+    ax[2].set_xlabel('time since the trace began [s]')
     ax[0].set_title('valve train: energy and power over the drive cycle (all valves)', fontsize=10)
     for a in ax:
         a.grid(alpha=0.3)
