@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import bisect
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -307,9 +307,10 @@ def summary(events: list[Event], n_valves: int, step: float = 250.0) -> list[dic
 
 def event_rows(events: list[Event]) -> list[dict]:
     rows = []
-    for e in events:
-        d = asdict(e)
-        d.update(t_ok=e.t_ok, landing_ok=e.landing_ok, ok=e.ok)
+    for e in events:       # (a drive cycle has ~10^5 events: the limits checked once each, no deep copy)
+        d = dict(vars(e))
+        v = e.violations
+        d.update(t_ok='t_5_95' not in v, landing_ok='landing_velocity' not in v, ok=not v)
         rows.append(d)
     return rows
 
