@@ -51,3 +51,23 @@ def test_short_empty_and_missing_traces(tmp_path):
         SpeedTrace.from_csv(_write(tmp_path, '\n# nothing\n'))
     with pytest.raises(ProfileError, match='cannot read'):
         SpeedTrace.from_csv(tmp_path / 'missing.csv')
+
+
+def test_the_shipped_600_s_trace_is_the_generator_s_and_covers_every_band(tmp_path):
+    import runpy
+    from pathlib import Path
+
+    import numpy as np
+
+    from ctamd_bringup.analysis import BAND_EDGES, time_in_bands
+    root = Path(__file__).resolve().parents[1]
+    shipped = root / 'config' / 'traces' / 'drive_cycle_600s.csv'
+    tr = SpeedTrace.from_csv(shipped)
+    assert tr.duration == 600.0 and 700.0 <= tr.rpm.min() and tr.rpm.max() <= 6000.0   # inside the planner's map
+    share = time_in_bands(tr.times, tr.rpm, BAND_EDGES) / tr.duration
+    assert np.all(share > 0.1), share
+    script = root.parents[2] / 'scripts' / 'make_trace.py'
+    if not script.exists():
+        pytest.skip('scripts/make_trace.py is not beside this package (installed elsewhere)')
+    runpy.run_path(str(script), run_name='make_trace')['main'](['--seed', '11', '--out', str(tmp_path / 'again.csv')])
+    assert (tmp_path / 'again.csv').read_bytes() == shipped.read_bytes()      # seeded: the same file
