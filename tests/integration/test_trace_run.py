@@ -45,8 +45,11 @@ def test_a_trace_run_is_windowed_and_its_energy_is_reported_per_band(trace_run):
     with open(run_dir / 'analysis' / 'events.csv') as f:
         events = list(csv.DictReader(f))
     total = bands['total']
-    # the analysis ends at the trace's end (the sim ran on while the main job stopped it)
-    assert int(total['events']) == len(events) == len([e for e in run.reported if e.t_start < DURATION]) > 0
+    # the analysis ends at the trace's end, timed from its first command (the sim ran on while the main job
+    # stopped it)
+    end = run.profile_start + DURATION
+    assert 0 <= run.profile_start < 0.1
+    assert int(total['events']) == len(events) == len([e for e in run.reported if e.t_start < end]) > 0
     assert float(total['supply_energy_J']) == pytest.approx(sum(float(e['supply_energy']) for e in events))
     assert float(total['time_s']) == pytest.approx(DURATION, rel=0.05)
     # 1500 rpm then 3000 rpm: the low and mid bands hold every event and all the time
