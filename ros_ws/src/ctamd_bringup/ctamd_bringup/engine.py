@@ -22,11 +22,10 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+import yaml
 from ctamd_model import TOPOLOGIES
 from ctamd_runtime.network import isolate
 from ctamd_testing.process import ros_env
-
-import yaml
 
 from .profile import ProfileError, load_speed
 from .progress import LogFollower, ProgressBar, progress_time
