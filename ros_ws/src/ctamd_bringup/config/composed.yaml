@@ -81,6 +81,8 @@ composed:
       joint_states_every: 10           # publish joint_states every N steps (0 = never) (0 … 1000000000) (live)
       engine_state_every: 1            # publish engine/state every N steps (0 = never) (0 … 1000000000) (live)
       max_speed_rpm: 20000.0           # engine/command speeds above are rejected (the driver's rule) [rpm] (1.0 … 1000000.0)
+      clock:
+        rate_hz: 1000.0                # /clock messages per simulated second: every 1/(rate·dt) steps, a whole number (the control rate or more: every step); the lock-step pair works from step indices [Hz] (0.001 … 1000000000.0)
       control_dt: 0.0                  # control step, the lock-step period (0 = 1/control_rate_hz; set, it wins) [s] (0.0 … 0.01)
       substeps: 4                      # RK4 sub-steps per control step (1 … 256)
       backend: 'auto'                  # integrator backend: numpy (reference), numba (compiled, same algorithm), auto (numba when installed and the torque shapes are sinusoidal) (one of 'auto', 'numpy', 'numba')
