@@ -49,7 +49,7 @@ def test_composed_node_takes_the_engine_yaml_runs_publishes_serves_and_stops(tmp
         assert got == {'driver.controller_state_decimation': 7, 'driver.plan_method': 'baseline',
                        'sim.joint_states_every': 5, 'sim.valves.names': VALVES, 'use_sim_time': False,
                        'control_rate_hz': 20000.0}
-        # time runs: /clock every clock_every = 20 steps, controller_state every 7
+        # time runs: /clock at sim.clock.rate_hz 1 kHz = every 20 steps, controller_state every 7
         assert ros.spin_until(lambda: clock and clock[-1].clock.nanosec >= 50_000_000 and len(cs) >= 10,
                               TIMEOUT, alive=[node]), node.log()[-3000:]
         # (in order; a test client on a loaded machine may miss some of a loop this fast)

@@ -14,7 +14,6 @@ composed:
     planner_wait_s: 10.0               # at start, wall time to wait for the planner service before time runs without it (on cached plans only) [s] (0.0 … 3600.0)
     hold_for_plans: 'uncovered'        # time stands while a plan request is in flight to an available planner and a valve kind has no covering plan for the engine speed (uncovered), while any is in flight (always: the plans a lock-step pair that never outruns the planner has), or never (one of 'uncovered', 'always', 'never')
     slice_steps: 200                   # steps per loop slice; between slices the node takes speed commands, plans and service calls [steps] (1 … 100000)
-    clock_every: 20                    # publish /clock every N steps (1 kHz at 20 kHz; 0 = never) [steps] (0 … 1000000000)
     compiled_loop: true                # run the stretches of steps with nothing to publish in the compiled multi-step loop (ctamd_bringup.composed_loop; with the default decimations every step publishes, so none)
     actuator_every: 1                  # publish actuator/state and actuator/command (the in-memory interface, for the bag's traces) every N steps (0 = never) [steps] (0 … 1000000000)
     driver:
@@ -81,6 +80,8 @@ composed:
       joint_states_every: 10           # publish joint_states every N steps (0 = never) (0 … 1000000000) (live)
       engine_state_every: 1            # publish engine/state every N steps (0 = never) (0 … 1000000000) (live)
       max_speed_rpm: 20000.0           # engine/command speeds above are rejected (the driver's rule) [rpm] (1.0 … 1000000.0)
+      clock:
+        rate_hz: 1000.0                # /clock messages per simulated second: every 1/(rate·dt) steps, a whole number (the control rate or more: every step); the lock-step pair works from step indices [Hz] (0.001 … 1000000000.0)
       control_dt: 0.0                  # control step, the lock-step period (0 = 1/control_rate_hz; set, it wins) [s] (0.0 … 0.01)
       substeps: 4                      # RK4 sub-steps per control step (1 … 256)
       backend: 'auto'                  # integrator backend: numpy (reference), numba (compiled, same algorithm), auto (numba when installed and the torque shapes are sinusoidal) (one of 'auto', 'numpy', 'numba')

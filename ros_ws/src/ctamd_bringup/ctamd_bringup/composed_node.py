@@ -1,7 +1,7 @@
 """The composed engine node: ComposedEngine (DriverCore + EngineSim in one loop) wired to ROS
 (``ros2 run ctamd_bringup composed --ros-args --params-file engine.yaml``, node name ``composed``).
 
-Publishes   /clock (every ``clock_every`` steps), engine/state, joint_states (the sim's decimations),
+Publishes   /clock (``sim.clock.rate_hz`` times per simulated second, the sim's rule), engine/state, joint_states (the sim's decimations),
             actuator/state and actuator/command (every ``actuator_every`` steps: the in-memory
             interface, for the bag), controller_state (the driver's decimation), valve_events,
             /diagnostics (the driver's and the plant's status) — the separate nodes' topics, types and QoS
@@ -50,6 +50,7 @@ from ctamd_interfaces.srv import PlanTrajectory, SetFault
 from ctamd_model import ParameterError
 from ctamd_runtime.run import ENGINE_COMMAND_QOS, LOCKSTEP_QOS, declare_schema, run_node, watch_schema
 from ctamd_sim import config as simcfg
+from ctamd_sim.clock import clock_every
 from ctamd_sim import convert as simc
 from ctamd_sim.engine_sim import EngineSim
 from ctamd_sim.sim_node import VIEWER_QOS
@@ -74,7 +75,7 @@ class ComposedNode(Node):
         sim = EngineSim({k: s[k] for k in simcfg.BY_NAME}, suite_of(g))
         core = DriverCore(sim.valve_names, sim.suite, DriverConfig.from_params(d))
         every = Every(actuator=g['actuator_every'], engine=s['engine_state_every'], joints=s['joint_states_every'],
-                      controller=d['controller_state_decimation'], clock=g['clock_every'])
+                      controller=d['controller_state_decimation'], clock=clock_every(sim.dt, s['clock.rate_hz']))
         self.engine = eng = ComposedEngine(core, sim, every, max_speed_rpm=s['max_speed_rpm'],
                                            compiled=g['compiled_loop'])
         self.names = list(sim.valve_names)

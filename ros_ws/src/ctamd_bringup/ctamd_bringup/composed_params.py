@@ -53,8 +53,6 @@ COMPOSED = Schema('composed', (
           choices=('uncovered', 'always', 'never')),
     Param('slice_steps', 200, 'steps per loop slice; between slices the node takes speed commands, plans and '
           'service calls', unit='steps', lo=1, hi=100000),
-    Param('clock_every', 20, 'publish /clock every N steps (1 kHz at 20 kHz; 0 = never)', unit='steps', lo=0,
-          hi=10 ** 9),
     Param('compiled_loop', True, 'run the stretches of steps with nothing to publish in the compiled multi-step '
           'loop (ctamd_bringup.composed_loop; with the default decimations every step publishes, so none)'),
     Param('actuator_every', 1, 'publish actuator/state and actuator/command (the in-memory interface, for the '
