@@ -51,11 +51,11 @@ def test_a_broken_planner_answer_does_not_leave_the_request_in_flight(rclpy_cont
         fut = Future()
         fut.set_result(Broken())
         errors = node.plans.stats['plan_errors']
-        node._on_plan(fut, r)
+        node.checks.on_done(fut, r)
         assert key not in node.core.policy.inflight
         assert node.plans.stats['plan_errors'] == errors + 1
     finally:
-        node._checker.shutdown()
+        node.checks.shutdown()
         node.destroy_node()
 
 
@@ -69,7 +69,7 @@ def test_the_driver_shuts_its_plan_check_pool_down_on_stop(rclpy_context, monkey
         assert hooks.get('on_stop') is not None, hooks
         hooks['on_stop'](node)
         with pytest.raises(RuntimeError):           # shut down: no new work
-            node._checker.submit(print)
+            node.checks._pool.submit(print)
     finally:
-        node._checker.shutdown()
+        node.checks.shutdown()
         node.destroy_node()

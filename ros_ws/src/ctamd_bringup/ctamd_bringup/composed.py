@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 from ctamd_runtime.speed import MAX_SPEED_RPM, speed_command_error
-from ctamd_sim.faults import FAULT_NAMES, FAULT_NONE
+from ctamd_sim import faults
 
 NS = 1_000_000_000
 HOLDS = ('uncovered', 'always', 'never')       # when time waits for the planner (waiting_for_plans)
@@ -183,12 +183,7 @@ class ComposedEngine:
 
     def set_fault(self, valve_name: str, code: int) -> tuple[bool, str]:
         """Inject (FAULT_NONE: clear) a fault on one valve ('' = every valve) of the sim: (success, message)."""
-        try:
-            self.sim.set_fault(valve_name or None, code)
-        except (KeyError, ValueError) as e:
-            return False, str(e)
-        what = valve_name or 'every valve'
-        return True, f'cleared faults of {what}' if code == FAULT_NONE else f'{FAULT_NAMES[code]} on {what}'
+        return faults.inject(self.sim, valve_name, code)
 
     def waiting_for_plans(self, planner_available: bool, hold: str = 'uncovered') -> bool:
         """Whether time must wait for the planner (a loop many times faster than the lock-step pair,

@@ -25,10 +25,8 @@ the separate nodes (a ``composed:`` section or ``-p driver.x:=...`` wins over th
 from __future__ import annotations
 
 import dataclasses
-import queue
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -44,7 +42,8 @@ from ctamd_driver.config import DriverConfig
 from ctamd_driver.driver_core import DriverCore
 from ctamd_driver.driver_node import EVENTS_QOS
 from ctamd_driver.parameters import suite_of
-from ctamd_driver.plan_client import CheckedAnswer, PlanClient
+from ctamd_driver.answer_checks import AnswerChecks
+from ctamd_driver.plan_client import PlanClient
 from ctamd_interfaces.msg import ActuatorCommand, ActuatorState, ControllerState, EngineCommand, EngineState, ValveEvent
 from ctamd_interfaces.srv import PlanTrajectory, SetFault
 from ctamd_model import ParameterError
@@ -82,8 +81,7 @@ class ComposedNode(Node):
         self.plans = PlanClient(self.get_logger(), d['plan_method'], d['control_rate_hz'],
                                 d['exhaust_gas_force_peak'], d['exhaust_gas_force_decay'], d['plans.max_samples'])
         self.plans.attach(core)
-        self._checker = ThreadPoolExecutor(1, thread_name_prefix='plan_check')
-        self._checked: queue.SimpleQueue = queue.SimpleQueue()
+        self.checks = AnswerChecks(self.plans, drv.plan_answer, wake=lambda: self._accept.trigger())
         self.sim_msgs = simc.StateMessages(sim.valve_names, eng.dt_ns, sim.params)
         self.started = self._waiting = False
         self.t_up = time.monotonic()
@@ -213,14 +211,11 @@ class ComposedNode(Node):
         self._accept_checked()
         for r in self.plans.tick(time.monotonic(), self.planner.service_is_ready()):
             fut = self.planner.call_async(drv.plan_request(r))
-            fut.add_done_callback(lambda f, r=r: self._on_plan(f, r))
+            fut.add_done_callback(lambda f, r=r: self.checks.on_done(f, r))
         self._resume()
 
     def _accept_checked(self):
-        while not self._checked.empty():
-            r, checked = self._checked.get()
-            self.plans.accept(r, checked, time.monotonic())
-            self._drain_log()
+        self.checks.accept_ready(after=self._drain_log)
         self._resume()
 
     def _resume(self):
@@ -228,24 +223,6 @@ class ComposedNode(Node):
             self._waiting = False
             self._loop.trigger()
 
-    def _on_plan(self, fut, r):
-        try:
-            answer = drv.plan_answer(fut.result(), r)
-        except Exception as e:  # noqa: BLE001 - a failed call or a malformed answer is a failed request
-            self.plans.failed(r, e, time.monotonic())
-            return
-        try:
-            self._checker.submit(self._check, r, answer)
-        except RuntimeError:     # stopping: the pool is shut down
-            pass
-
-    def _check(self, r, answer):          # on the worker thread
-        try:
-            checked = self.plans.check(r, answer)
-        except Exception as e:  # noqa: BLE001 - an unexpected answer is a rejected plan, never a lost request
-            checked = CheckedAnswer(answer, error=f'could not check the plan: {e!r}')
-        self._checked.put((r, checked))
-        self._accept.trigger()
 
     def _diag_tick(self):
         eng = self.engine
@@ -261,7 +238,7 @@ class ComposedNode(Node):
 
 
 def _on_stop(node: ComposedNode):
-    node._checker.shutdown(wait=False, cancel_futures=True)
+    node.checks.shutdown()
 
 
 def _final_counters(node: ComposedNode):

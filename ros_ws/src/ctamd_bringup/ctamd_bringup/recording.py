@@ -13,7 +13,6 @@ around every Nth valve event and in windows the user sets, decimated elsewhere.
 from __future__ import annotations
 
 import bisect
-import struct
 from collections import deque
 from dataclasses import dataclass
 from typing import Iterable

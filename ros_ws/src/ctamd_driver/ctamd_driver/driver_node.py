@@ -22,10 +22,8 @@ ActuatorCommand's bytes refilled in place (convert.Commands; ctamd_runtime.cdr).
 from __future__ import annotations
 
 import dataclasses
-import queue
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -45,7 +43,8 @@ from .config import DriverConfig
 from .driver_core import DriverCore, EngineInput
 from .lockstep import Action, LockStepClient, LoopTimer
 from .parameters import SCHEMA, suite_of
-from .plan_client import CheckedAnswer, PlanClient
+from .answer_checks import AnswerChecks
+from .plan_client import PlanClient
 
 EVENTS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=200,
                         durability=DurabilityPolicy.VOLATILE)
@@ -62,8 +61,7 @@ class DriverNode(Node):
         self.lockstep = LockStepClient(g['valve_names'], g['wait_for_subscribers'])
         self.plans = PlanClient(self.get_logger(), g['plan_method'], g['control_rate_hz'],
                                 g['exhaust_gas_force_peak'], g['exhaust_gas_force_decay'], g['plans.max_samples'])
-        self._checker = ThreadPoolExecutor(1, thread_name_prefix='plan_check')
-        self._checked: queue.SimpleQueue = queue.SimpleQueue()     # (request, CheckedAnswer) for the plan tick
+        self.checks = AnswerChecks(self.plans, convert.plan_answer)     # taken at the plan tick
         self.core: DriverCore | None = None
         self.wire: convert.StateReader | None = None
         if g['valve_names']:
@@ -201,31 +199,10 @@ class DriverNode(Node):
 
     # -- planner, watchdog, diagnostics (wall clock) -----------------------------------------
     def _plan_tick(self):
-        while not self._checked.empty():
-            r, checked = self._checked.get()
-            self.plans.accept(r, checked, time.monotonic())
-            self._drain_log()
+        self.checks.accept_ready(after=self._drain_log)
         for r in self.plans.tick(time.monotonic(), self.planner.service_is_ready()):
             fut = self.planner.call_async(convert.plan_request(r))
-            fut.add_done_callback(lambda f, r=r: self._on_plan(f, r))
-
-    def _on_plan(self, fut, r):
-        try:
-            answer = convert.plan_answer(fut.result(), r)
-        except Exception as e:  # noqa: BLE001 - a failed call or a malformed answer is a failed request,
-            self.plans.failed(r, e, time.monotonic())      # never the node's end nor one in flight for ever
-            return
-        try:
-            self._checker.submit(self._check, r, answer)
-        except RuntimeError:     # stopping: the pool is shut down
-            pass
-
-    def _check(self, r, answer):          # on the worker thread
-        try:
-            checked = self.plans.check(r, answer)
-        except Exception as e:  # noqa: BLE001 - an unexpected answer is a rejected plan, never a lost request
-            checked = CheckedAnswer(answer, error=f'could not check the plan: {e!r}')
-        self._checked.put((r, checked))
+            fut.add_done_callback(lambda f, r=r: self.checks.on_done(f, r))
 
     def _stale_tick(self):
         if self.core is not None and self.core.check_stale(time.monotonic()):
@@ -242,7 +219,7 @@ class DriverNode(Node):
 
 def _on_stop(node: DriverNode):
     # no new plan checks; one running finishes on its own (it only reads the answer)
-    node._checker.shutdown(wait=False, cancel_futures=True)
+    node.checks.shutdown()
 
 
 def _final_counters(node: DriverNode):

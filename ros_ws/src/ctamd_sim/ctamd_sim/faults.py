@@ -59,3 +59,14 @@ class FaultState:
         for c in reversed(PRIORITY):
             out[self.masks[c]] = c
         return out
+
+
+def inject(sim, valve_name: str, code: int) -> tuple[bool, str]:
+    """Inject (FAULT_NONE: clear) a fault on one valve ('' = every valve) of an EngineSim:
+    (success, message), the answer of a set_fault service (the sim node's and the composed engine's)."""
+    try:
+        sim.set_fault(valve_name or None, code)
+    except (KeyError, ValueError) as e:
+        return False, str(e)
+    what = valve_name or 'every valve'
+    return True, f'cleared faults of {what}' if code == FAULT_NONE else f'{FAULT_NAMES[code]} on {what}'

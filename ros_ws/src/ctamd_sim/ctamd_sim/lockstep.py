@@ -47,7 +47,7 @@ import numpy as np
 
 from ctamd_runtime.speed import MAX_SPEED_RPM, speed_command_error
 
-from .faults import FAULT_NAMES, FAULT_NONE
+from .faults import inject
 
 MODES = ('lock_step', 'free_run')
 WARN_THROTTLE_S = 2.0        # one warning per kind per this many seconds
@@ -243,12 +243,9 @@ class LockStepServer:
 
     def set_fault(self, valve_name: str, code: int) -> tuple[bool, str]:
         """Inject (or with FAULT_NONE clear) a fault on one valve ('' = every valve): (success, message)."""
-        try:
-            self.sim.set_fault(valve_name or None, code)
-        except (KeyError, ValueError) as e:
-            return False, str(e)
-        what = valve_name or 'every valve'
-        message = f'cleared faults of {what}' if code == FAULT_NONE else f'{FAULT_NAMES[code]} on {what}'
+        ok, message = inject(self.sim, valve_name, code)
+        if not ok:
+            return ok, message
         self._info(f'set_fault: {message} at step {self.sim.step_index}')
         return True, message
 
