@@ -28,6 +28,7 @@ import dataclasses
 import queue
 import sys
 import time
+from types import SimpleNamespace
 from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -56,6 +57,8 @@ from ctamd_sim.engine_sim import EngineSim
 from ctamd_sim.sim_node import VIEWER_QOS
 
 from .composed import ComposedEngine, Every
+from .composed_loop import VALVE_FIELDS
+from .recording import WindowedTopics, window_config
 
 ACK_TIMEOUT = Duration(seconds=2.0)     # per slice, for a subscriber's acknowledgement
 from .composed_params import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
@@ -76,8 +79,11 @@ class ComposedNode(Node):
         core = DriverCore(sim.valve_names, sim.suite, DriverConfig.from_params(d))
         every = Every(actuator=g['actuator_every'], engine=s['engine_state_every'], joints=s['joint_states_every'],
                       controller=d['controller_state_decimation'], clock=clock_every(sim.dt, s['clock.rate_hz']))
+        wc = window_config(g, self.resolve_topic_name)
+        windows = WindowedTopics(wc) if wc is not None and self.resolve_topic_name('actuator/state') in wc.topics \
+            else None
         self.engine = eng = ComposedEngine(core, sim, every, max_speed_rpm=s['max_speed_rpm'],
-                                           compiled=g['compiled_loop'])
+                                           compiled=g['compiled_loop'], windows=windows)
         self.names = list(sim.valve_names)
         self.plans = PlanClient(self.get_logger(), d['plan_method'], d['control_rate_hz'],
                                 d['exhaust_gas_force_peak'], d['exhaust_gas_force_decay'], d['plans.max_samples'])
@@ -97,7 +103,7 @@ class ComposedNode(Node):
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_joint = self.create_publisher(JointState, 'joint_states', VIEWER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator else []) \
+        self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator or windows else []) \
             + ([self.pub_cs] if every.controller else [])
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
@@ -139,6 +145,7 @@ class ComposedNode(Node):
         sl = eng.advance(n, now=time.monotonic())
         for rec in sl.steps:
             self._publish(rec)
+        self._publish_rows(sl.rows)
         for line in sl.log:
             self.get_logger().warning(line)
         self._acked()
@@ -171,6 +178,19 @@ class ComposedNode(Node):
                                                      self.names))
         if rec.joints:
             self.pub_joint.publish(msgs.joint_state(m))
+
+    def _publish_rows(self, batches):
+        """The windowed actuator topics' steps (ComposedEngine.Rows), each as its ActuatorState and command."""
+        msgs, names = self.sim_msgs, self.names
+        fields = [f for f in VALVE_FIELDS if f != 'command']
+        col = {f: VALVE_FIELDS.index(f) for f in VALVE_FIELDS}
+        for rows in batches:
+            for k, x in zip(rows.steps.tolist(), rows.valves):
+                m = SimpleNamespace(step=k, **{f: x[col[f]] for f in fields})
+                m.seated, m.at_stop = m.seated.astype(bool), m.at_stop.astype(bool)
+                st = msgs.actuator_state(m, False)
+                self.pub_state.publish(st)
+                self.pub_cmd.publish(drv.command(k, names, x[col['command']], st.header))
 
     def _on_live(self, name, value):
         self.engine.every = dataclasses.replace(self.engine.every, **{COMPOSED_LIVE[name]: value})
@@ -262,6 +282,7 @@ class ComposedNode(Node):
 
 def _on_stop(node: ComposedNode):
     node._checker.shutdown(wait=False, cancel_futures=True)
+    node._publish_rows(node.engine.flush_windows())     # the last delay's windowed steps, decided now
 
 
 def _final_counters(node: ComposedNode):
