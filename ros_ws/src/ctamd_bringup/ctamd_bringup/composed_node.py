@@ -60,7 +60,11 @@ from .composed import ComposedEngine, Every
 from .composed_loop import VALVE_FIELDS
 from .recording import WindowedTopics, window_config
 
-ACK_TIMEOUT = Duration(seconds=2.0)     # per slice, for a subscriber's acknowledgement
+ACK_TIMEOUT = Duration(seconds=2.0)     # for a subscriber's acknowledgement
+# Wait for the acknowledgements once a publisher has sent half its history (KEEP_LAST 2000) since the last
+# wait, not after every slice: a reader acknowledges on the writer's heartbeat, which a slice of a few
+# messages does not trigger before the periodic one (3 s), so a wait per slice held time at ~0.005x.
+ACK_AFTER = LOCKSTEP_QOS.depth // 2
 from .composed_params import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
 
 
@@ -105,6 +109,7 @@ class ComposedNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator or windows else []) \
             + ([self.pub_cs] if every.controller else [])
+        self._sent = {p: 0 for p in (self.pub_engine, self.pub_ev, self.pub_state, self.pub_cmd, self.pub_cs)}
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -152,17 +157,25 @@ class ComposedNode(Node):
         self._loop.trigger()
 
     def _acked(self):
-        # Once per slice (not per step): every subscriber has this slice, so a slower reader (the
-        # recorder) makes time wait instead of the writers' 2000-message history overwriting what it has
-        # not received yet.
+        # After a slice, for each publisher that has sent ACK_AFTER messages since its last wait: every
+        # subscriber has them, so a slower reader (the recorder) makes time wait instead of the writers'
+        # 2000-message history overwriting what it has not received yet.
         for p in self._recorded:
+            if self._sent[p] < ACK_AFTER:
+                continue
+            self._sent[p] = 0
             if not p.wait_for_all_acked(ACK_TIMEOUT):
                 self.get_logger().warning(f'{p.topic_name}: a subscriber has not acknowledged the last slice '
                                           f'within {ACK_TIMEOUT.nanoseconds * 1e-9:g} s; going on',
                                           throttle_duration_sec=10.0)
 
     def _publish(self, rec):
-        m, k, msgs = rec.measurement, rec.step, self.sim_msgs
+        m, k, msgs, sent = rec.measurement, rec.step, self.sim_msgs, self._sent
+        sent[self.pub_engine] += rec.engine
+        sent[self.pub_state] += rec.actuator
+        sent[self.pub_cmd] += rec.actuator
+        sent[self.pub_ev] += len(rec.events)
+        sent[self.pub_cs] += rec.controller is not None
         if rec.engine:
             self.pub_engine.publish(msgs.engine_state(m))
         if rec.clock:
@@ -185,6 +198,8 @@ class ComposedNode(Node):
         fields = [f for f in VALVE_FIELDS if f != 'command']
         col = {f: VALVE_FIELDS.index(f) for f in VALVE_FIELDS}
         for rows in batches:
+            self._sent[self.pub_state] += rows.steps.size
+            self._sent[self.pub_cmd] += rows.steps.size
             for k, x in zip(rows.steps.tolist(), rows.valves):
                 m = SimpleNamespace(step=k, **{f: x[col[f]] for f in fields})
                 m.seated, m.at_stop = m.seated.astype(bool), m.at_stop.astype(bool)
