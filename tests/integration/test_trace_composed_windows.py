@@ -46,14 +46,15 @@ def test_full_rate_actuator_messages_only_in_windows_and_the_cross_check_holds(t
     assert len(events) == len(run.reported) > 3 * EVERY
     win = [(a - PRE, b + POST) for a, b in events[::EVERY]]
     t = run.t
-    inside = np.zeros(t.shape, bool)
+    inside, near = np.zeros(t.shape, bool), np.zeros(t.shape, bool)
     for a, b in win:
         inside |= (t >= a - 1e-9) & (t <= b + 1e-9)
+        near |= (t >= a - 1.5 * DT) & (t <= b + 1.5 * DT)    # (a decimated message may be a window's neighbour)
     # every message one step from the next is in a window; outside them one per 10 ms at most
     gaps = np.diff(t)
     full = np.concatenate(([False], gaps < 1.5 * DT)) | np.concatenate((gaps < 1.5 * DT, [False]))
     assert full.sum() > 0.9 * inside.sum() > 0
-    assert np.all(inside[full]), t[full & ~inside][:5]
+    assert np.all(near[full]), t[full & ~near][:5]
     out = t[~inside]
     assert out.size > 0 and np.all(np.diff(np.floor(out / DECIMATE + 1e-6)) >= 1)
     # each window holds its full-rate stretch: at least as long as the event it was made for
