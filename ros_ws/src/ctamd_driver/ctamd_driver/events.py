@@ -29,6 +29,17 @@ import numpy as np
 from ctamd_model import DriveParams, TransitionLimits, TransitionMetrics, TransitionRecorder, check_limits
 
 
+def start_labels(info: dict) -> dict:
+    """The EventMetrics fields known when a transition starts (its plan, speed, angles, limits),
+    from the start's info dict (what is missing is NaN / 0 / '')."""
+    f = lambda k, d=np.nan: float(info.get(k, d))      # noqa: E731
+    return dict(method=info.get('method', ''), plan_speed_rpm=f('plan_speed_rpm'),
+                engine_cycle=int(info.get('engine_cycle', 0)), engine_speed_rpm=f('engine_speed_rpm'),
+                crank_angle_start_deg=f('crank_angle_start_deg'), event_angle_deg=f('event_angle_deg'),
+                late_deg=f('late_deg', 0.0), t_start=f('t_start'), t_5_95_limit=f('t_5_95_limit'),
+                landing_velocity_limit=f('landing_velocity_limit'), planned_ohmic_loss=f('planned_ohmic_loss'))
+
+
 @dataclass
 class EventMetrics:
     valve_index: int
@@ -162,20 +173,8 @@ class EventRecorder:
         m = EventMetrics(
             valve_index=i, valve_name=self.names[i], valve_kind=self.kinds[i],
             direction='open' if opening else 'close',
-            method=info.get('method', ''), plan_speed_rpm=float(info.get('plan_speed_rpm', np.nan)),
-            engine_cycle=int(info.get('engine_cycle', 0)),
-            engine_speed_rpm=float(info.get('engine_speed_rpm', np.nan)),
-            crank_angle_start_deg=float(info.get('crank_angle_start_deg', np.nan)),
-            event_angle_deg=float(info.get('event_angle_deg', np.nan)),
-            late_deg=float(info.get('late_deg', 0.0)),
-            t_start=float(info.get('t_start', np.nan)), t_end=float(t),
-            t_5_95=tm.t_5_95,
-            t_5_95_limit=float(info.get('t_5_95_limit', np.nan)),
-            landing_velocity=tm.landing_velocity,
-            landing_velocity_limit=float(info.get('landing_velocity_limit', np.nan)),
-            ohmic_loss=tm.ohmic_loss,
-            planned_ohmic_loss=float(info.get('planned_ohmic_loss', np.nan)),
-            supply_energy=tm.supply_energy,
+            **start_labels(info), t_end=float(t), t_5_95=tm.t_5_95, landing_velocity=tm.landing_velocity,
+            ohmic_loss=tm.ohmic_loss, supply_energy=tm.supply_energy,
             max_tracking_error=float(self.max_err[i]),
             completed=bool(completed), safe_close=bool(info.get('safe_close', False)), note=note,
             rms_tracking_error=float(np.sqrt(self.sq_err[i] / self.n_err[i])) if self.n_err[i] else float('nan'))

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from . import compiled as ck
-from .events import EventMetrics
+from .events import EventMetrics, start_labels
 from .timing import DIRECTIONS, KINDS
 
 
@@ -70,7 +70,7 @@ class CompiledStep:
     def __init__(self, core):
         self.core = c = core
         n = c.n
-        p, cfg, sup, ctl, obs = c.p, c.cfg, c.supervisor.params, c.controller, c.observer
+        cfg, sup, ctl, obs = c.cfg, c.supervisor.params, c.controller, c.observer
         C = np.zeros(ck.C_SIZE)
         C[ck.C_DT], C[ck.C_R], C[ck.C_SEAT], C[ck.C_STOP] = c.dt, c.fm.r, c.fm.seat, c.fm.stop
         C[ck.C_HUMP], C[ck.C_CONFIRM], C[ck.C_TIMEOUT] = c.hump_m, cfg.latch_confirm_steps, c._timeout_steps
@@ -247,17 +247,8 @@ class CompiledStep:
         m = EventMetrics(
             valve_index=i, valve_name=rec.names[i], valve_kind=rec.kinds[i],
             direction='open' if row[11] != 0.0 else 'close',
-            method=info.get('method', ''), plan_speed_rpm=float(info.get('plan_speed_rpm', np.nan)),
-            engine_cycle=int(info.get('engine_cycle', 0)),
-            engine_speed_rpm=float(info.get('engine_speed_rpm', np.nan)),
-            crank_angle_start_deg=float(info.get('crank_angle_start_deg', np.nan)),
-            event_angle_deg=float(info.get('event_angle_deg', np.nan)),
-            late_deg=float(info.get('late_deg', 0.0)),
-            t_start=float(info.get('t_start', np.nan)), t_end=float(t), t_5_95=t595,
-            t_5_95_limit=float(info.get('t_5_95_limit', np.nan)), landing_velocity=land,
-            landing_velocity_limit=float(info.get('landing_velocity_limit', np.nan)),
-            ohmic_loss=ohmic, planned_ohmic_loss=float(info.get('planned_ohmic_loss', np.nan)),
-            supply_energy=supply, max_tracking_error=max_err, completed=bool(completed), safe_close=False, note='',
+            **start_labels(info), t_end=float(t), t_5_95=t595, landing_velocity=land,
+            ohmic_loss=ohmic, supply_energy=supply, max_tracking_error=max_err, completed=bool(completed), safe_close=False, note='',
             rms_tracking_error=math.sqrt(sq_err / n_err) if n_err else float('nan'))
         rec.info[i] = None
         c.plan[i] = None
