@@ -28,8 +28,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
-import numpy as np
-
 from ctamd_runtime.speed import MAX_SPEED_RPM, speed_command_error
 from ctamd_sim import faults
 
@@ -64,63 +62,16 @@ class StepOut:
 
 @dataclass(slots=True)
 class Slice:
-    """The outputs of one advance(): the steps with something to publish, and the driver's log lines;
-    windowed, the actuator topics' steps decided to be published (:class:`Rows`, after their delay)."""
+    """The outputs of one advance(): the steps with something to publish, and the driver's log lines."""
     steps: list
     log: list
-    rows: list = field(default_factory=list)
-
-
-@dataclass(slots=True)
-class Rows:
-    """Consecutive-or-not steps of the actuator topics: ``steps[j]``'s measurement (``valves[j, f, i]``,
-    f over composed_loop.VALVE_FIELDS: an ActuatorState's arrays and the command answering it)."""
-    steps: np.ndarray
-    valves: np.ndarray
-
-    def take(self, keep) -> 'Rows':
-        return Rows(self.steps[keep], self.valves[keep])
-
-
-class StepWindows:
-    """Windowed actuator topics where they are made: every step's actuator/state and actuator/command
-    wait ``delay_s`` (simulated) for the valve events that may window them, then the recorder's rule
-    (:meth:`ctamd_bringup.recording.WindowedTopics.decide`) keeps them in windows, decimated elsewhere."""
-
-    TOPIC = 'actuator/state'        # its command has the same stamps, so the same decisions
-
-    def __init__(self, windows, dt_ns: int):
-        self.windows, self.dt_ns = windows, dt_ns
-        self._delay = int(windows.cfg.delay_s * 1e9)
-        self.pending: list[Rows] = []
-
-    def event(self, e):
-        self.windows.event(e.t_start, e.t_end)
-
-    def add(self, rows: Rows):
-        if rows.steps.size:
-            self.pending.append(rows)
-
-    def release(self, now_step: int | None) -> list[Rows]:
-        """The rows decided by step ``now_step`` (None: all, at the end) that are kept."""
-        if not self.pending:
-            return []
-        allr = Rows(np.concatenate([r.steps for r in self.pending]), np.concatenate([r.valves for r in self.pending]))
-        t = allr.steps.astype(np.int64) * self.dt_ns
-        n = t.size if now_step is None else int(np.searchsorted(t, now_step * self.dt_ns - self._delay, side='right'))
-        done = allr.take(slice(0, n))
-        self.pending = [allr.take(slice(n, None))] if n < t.size else []
-        keep = self.windows.decide(self.TOPIC, t[:n])
-        return [done.take(keep)] if keep.any() else []
 
 
 class ComposedEngine:
     """DriverCore and EngineSim in one loop; ``advance(n)`` steps both n times."""
 
     def __init__(self, driver, sim, every: Every = Every(), max_speed_rpm: float = MAX_SPEED_RPM,
-                 compiled: bool = True, windows=None):
-        """``windows``: a :class:`ctamd_bringup.recording.WindowedTopics` whose topics hold actuator/state:
-        the actuator topics at full rate only in its windows (``every.actuator`` unused), see :class:`StepWindows`."""
+                 compiled: bool = True):
         from ctamd_driver.convert import engine_input, measurement   # the driver node's own conversions
         from ctamd_driver.driver_core import EngineInput
         if list(driver.names) != list(sim.valve_names):
@@ -135,12 +86,9 @@ class ComposedEngine:
         self.engine = None                  # the last engine state the driver got (None: none yet)
         self.counters = dict(steps=0, clamped_voltages=0, rejected_engine_commands=0, events=0)
         self.loop = None
-        self.windowed = StepWindows(windows, self.dt_ns) if windows is not None else None
-        if self.windowed is not None:
-            self.every = every = dataclasses.replace(every, actuator=0)
         if compiled:
             from .composed_loop import ComposedLoop
-            self.loop = ComposedLoop(driver, sim, decimation=1 if self.windowed else 0)
+            self.loop = ComposedLoop(driver, sim)
 
     @property
     def step_index(self) -> int:
@@ -171,16 +119,11 @@ class ComposedEngine:
         while k < end:
             quiet = self._quiet(k, end) if self.loop is not None else 0
             if quiet >= 2 and self.loop.usable():
-                if self.windowed is not None:
-                    quiet = min(quiet, self.loop.max_samples)
                 self.loop.advance(quiet, stop_on_events=True)
-                if self.windowed is not None:
-                    smp, valves = self.loop.samples()
-                    self.windowed.add(Rows(smp[:, 0].astype(np.int64), valves))
                 if drv.events:                  # finished in the loop's last step
                     events = drv.pop_events()
                     out.append(StepOut(sim.step_index - 1, sim.measurement, events=events))
-                    self._counted(events)
+                    self.counters['events'] += len(events)
             else:
                 self._step(out, now)
             k = sim.step_index
@@ -189,18 +132,7 @@ class ComposedEngine:
         log = list(drv.log)
         drv.log.clear()
         drv.supervisor.log.clear()
-        rows = self.windowed.release(sim.step_index) if self.windowed is not None else []
-        return Slice(out, log, rows)
-
-    def flush_windows(self) -> list:
-        """At the end: the windowed rows still waiting, decided with the windows known."""
-        return self.windowed.release(None) if self.windowed is not None else []
-
-    def _counted(self, events):
-        self.counters['events'] += len(events)
-        if self.windowed is not None:
-            for e in events:
-                self.windowed.event(e)
+        return Slice(out, log)
 
     def _quiet(self, k: int, end: int) -> int:
         """Steps from k on (before ``end``) at which nothing is due for publishing."""
@@ -234,12 +166,8 @@ class ComposedEngine:
                 rec.controller = drv.controller_state()
             if events:
                 rec.events = events
-                self._counted(events)
+                self.counters['events'] += len(events)
             out.append(rec)
-        if self.windowed is not None:
-            from .composed_loop import VALVE_FIELDS
-            self.windowed.add(Rows(np.array([k], np.int64),
-                                   np.array([[v if f == 'command' else getattr(m, f) for f in VALVE_FIELDS]], float)))
         sim.step(v)
 
     # -- the slower interfaces ------------------------------------------------------------

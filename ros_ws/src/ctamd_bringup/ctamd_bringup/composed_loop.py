@@ -38,12 +38,6 @@ from ctamd_sim.engine_sim import Measurement
 
 DONE, DRIVER_FALLBACK, SIM_FALLBACK, EVENT, DRIVER_LOG_FULL, SIM_LOG_FULL, SIM_NOISE = range(7)
 SAMPLE_FIELDS = ('step', 'time', 'crank_angle_deg', 'speed_rpm')       # scalar columns of a sample row
-# per-valve rows of a sample: the measurement of its step (an ActuatorState's arrays) and the command answering it
-VALVE_FIELDS = ('theta_m', 'current', 'command', 'voltage', 'seated', 'at_stop', 'last_impact_velocity',
-                'impact_count', 'omega_m', 'lift', 'fault')
-# the sim's sensor outputs among _kernel.sim_step's arguments, counted from the end (..., m_th, m_om, m_cur,
-# m_lift, m_seat, m_stop, applied, counters, backup)
-_S_OM, _S_LIFT = -8, -6
 
 # numba's cache sees only this file: the kernels it calls are in the fingerprint
 _FINGERPRINT = int(hashlib.sha256(b''.join(
@@ -73,12 +67,8 @@ def _build(fingerprint):
             if decim > 0 and si[0] % decim == 0 and n_smp[0] < smp.shape[0]:
                 w = n_smp[0]
                 smp[w, 0], smp[w, 1], smp[w, 2], smp[w, 3] = si[0], t, ang % 720.0, crank[0]
-                m_om, m_lift = sargs[_S_OM], sargs[_S_LIFT]
                 for i in range(out_v.shape[0]):
                     smp_v[w, 0, i], smp_v[w, 1, i], smp_v[w, 2, i] = m_th[i], m_cur[i], out_v[i]
-                    smp_v[w, 3, i], smp_v[w, 4, i], smp_v[w, 5, i] = applied[i], m_seat[i], m_stop[i]
-                    smp_v[w, 6, i], smp_v[w, 7, i], smp_v[w, 8, i] = last_v[i], land_count[i], m_om[i]
-                    smp_v[w, 9, i], smp_v[w, 10, i] = m_lift[i], pfault[i]
                 n_smp[0] = w + 1
             ss = sim_step(out_v, *sargs)
             if ss == sk.SIM_TRIP:
@@ -108,8 +98,7 @@ class ComposedLoop:
         self.decimation = int(decimation)
         self.pfault = np.zeros(n, np.int64)
         self.smp = np.zeros((max_samples, len(SAMPLE_FIELDS)))
-        self.smp_v = np.zeros((max_samples, len(VALVE_FIELDS), n))
-        self.max_samples = int(max_samples)
+        self.smp_v = np.zeros((max_samples, 3, n))
         self.n_smp = np.zeros(1, np.int64)
         self.compiled_steps = 0
         self.python_steps = 0
@@ -122,11 +111,8 @@ class ComposedLoop:
 
     # -- stepping ----------------------------------------------------------------------------
     def _python_step(self):
-        """One step of the plain loop (sampled as the compiled loop samples)."""
-        m = self.sim.measurement
-        v = self.core.step(m)
-        if self.decimation > 0 and m.step % self.decimation == 0:
-            self._sample(m, v)
+        """One step of the plain loop."""
+        v = self.core.step(self.sim.measurement)
         self.sim.step(v)
         self.python_steps += 1
 
@@ -191,13 +177,6 @@ class ComposedLoop:
             core.state = core.compiled.state(m.step - 1, m.time - sim.dt, m.seated, m.at_stop)
         return done
 
-    def _sample(self, m, v):
-        w = int(self.n_smp[0])
-        if w < self.max_samples:
-            self.smp[w] = m.step, m.time, m.crank_angle_deg, m.speed_rpm
-            self.smp_v[w] = [getattr(m, f) if f != 'command' else v for f in VALVE_FIELDS]
-            self.n_smp[0] = w + 1
-
     @property
     def measurement(self) -> Measurement:
         """The latest Measurement (what the next step answers)."""
@@ -205,8 +184,7 @@ class ComposedLoop:
 
     def samples(self):
         """(rows, per-valve) of the decimated samples since the last call: rows[:, SAMPLE_FIELDS], per-valve
-        [:, VALVE_FIELDS, valve] (the first three: theta_m, current, voltage command) at the steps where
-        step % decimation == 0 (at most ``max_samples`` between calls: later ones are not recorded)."""
+        [:, (theta_m, current, voltage command), valve] at the steps where step % decimation == 0."""
         k = int(self.n_smp[0])
         self.n_smp[0] = 0
         return self.smp[:k].copy(), self.smp_v[:k].copy()

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -56,14 +55,8 @@ from ctamd_sim.engine_sim import EngineSim
 from ctamd_sim.sim_node import VIEWER_QOS
 
 from .composed import ComposedEngine, Every
-from .composed_loop import VALVE_FIELDS
-from .recording import WindowedTopics, window_config
 
-ACK_TIMEOUT = Duration(seconds=2.0)     # for a subscriber's acknowledgement
-# Wait for the acknowledgements once a publisher has sent half its history (KEEP_LAST 2000) since the last
-# wait, not after every slice: a reader acknowledges on the writer's heartbeat, which a slice of a few
-# messages does not trigger before the periodic one (3 s), so a wait per slice held time at ~0.005x.
-ACK_AFTER = LOCKSTEP_QOS.depth // 2
+ACK_TIMEOUT = Duration(seconds=2.0)     # per slice, for a subscriber's acknowledgement
 from .composed_params import COMPOSED, COMPOSED_LIVE, DRIVER, SIM, from_params_files, params_files, sub_config
 
 
@@ -82,11 +75,8 @@ class ComposedNode(Node):
         core = DriverCore(sim.valve_names, sim.suite, DriverConfig.from_params(d))
         every = Every(actuator=g['actuator_every'], engine=s['engine_state_every'], joints=s['joint_states_every'],
                       controller=d['controller_state_decimation'], clock=clock_every(sim.dt, s['clock.rate_hz']))
-        wc = window_config(g, self.resolve_topic_name)
-        windows = WindowedTopics(wc) if wc is not None and self.resolve_topic_name('actuator/state') in wc.topics \
-            else None
         self.engine = eng = ComposedEngine(core, sim, every, max_speed_rpm=s['max_speed_rpm'],
-                                           compiled=g['compiled_loop'], windows=windows)
+                                           compiled=g['compiled_loop'])
         self.names = list(sim.valve_names)
         self.plans = PlanClient(self.get_logger(), d['plan_method'], d['control_rate_hz'],
                                 d['exhaust_gas_force_peak'], d['exhaust_gas_force_decay'], d['plans.max_samples'])
@@ -105,9 +95,8 @@ class ComposedNode(Node):
         self.pub_ev = self.create_publisher(ValveEvent, 'valve_events', EVENTS_QOS)
         self.pub_joint = self.create_publisher(JointState, 'joint_states', VIEWER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator or windows else []) \
+        self._recorded = [self.pub_engine, self.pub_ev] + ([self.pub_state, self.pub_cmd] if every.actuator else []) \
             + ([self.pub_cs] if every.controller else [])
-        self._sent = {p: 0 for p in (self.pub_engine, self.pub_ev, self.pub_state, self.pub_cmd, self.pub_cs)}
         self.create_subscription(EngineCommand, 'engine/command', self._on_command, ENGINE_COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -148,32 +137,23 @@ class ComposedNode(Node):
         sl = eng.advance(n, now=time.monotonic())
         for rec in sl.steps:
             self._publish(rec)
-        self._publish_rows(sl.rows)
         for line in sl.log:
             self.get_logger().warning(line)
         self._acked()
         self._loop.trigger()
 
     def _acked(self):
-        # After a slice, for each publisher that has sent ACK_AFTER messages since its last wait: every
-        # subscriber has them, so a slower reader (the recorder) makes time wait instead of the writers'
-        # 2000-message history overwriting what it has not received yet.
+        # Once per slice (not per step): every subscriber has this slice, so a slower reader (the
+        # recorder) makes time wait instead of the writers' 2000-message history overwriting what it has
+        # not received yet.
         for p in self._recorded:
-            if self._sent[p] < ACK_AFTER:
-                continue
-            self._sent[p] = 0
             if not p.wait_for_all_acked(ACK_TIMEOUT):
                 self.get_logger().warning(f'{p.topic_name}: a subscriber has not acknowledged the last slice '
                                           f'within {ACK_TIMEOUT.nanoseconds * 1e-9:g} s; going on',
                                           throttle_duration_sec=10.0)
 
     def _publish(self, rec):
-        m, k, msgs, sent = rec.measurement, rec.step, self.sim_msgs, self._sent
-        sent[self.pub_engine] += rec.engine
-        sent[self.pub_state] += rec.actuator
-        sent[self.pub_cmd] += rec.actuator
-        sent[self.pub_ev] += len(rec.events)
-        sent[self.pub_cs] += rec.controller is not None
+        m, k, msgs = rec.measurement, rec.step, self.sim_msgs
         if rec.engine:
             self.pub_engine.publish(msgs.engine_state(m))
         if rec.clock:
@@ -189,21 +169,6 @@ class ComposedNode(Node):
                                                      self.names))
         if rec.joints:
             self.pub_joint.publish(msgs.joint_state(m))
-
-    def _publish_rows(self, batches):
-        """The windowed actuator topics' steps (ComposedEngine.Rows), each as its ActuatorState and command."""
-        msgs, names = self.sim_msgs, self.names
-        fields = [f for f in VALVE_FIELDS if f != 'command']
-        col = {f: VALVE_FIELDS.index(f) for f in VALVE_FIELDS}
-        for rows in batches:
-            self._sent[self.pub_state] += rows.steps.size
-            self._sent[self.pub_cmd] += rows.steps.size
-            for k, x in zip(rows.steps.tolist(), rows.valves):
-                m = SimpleNamespace(step=k, **{f: x[col[f]] for f in fields})
-                m.seated, m.at_stop = m.seated.astype(bool), m.at_stop.astype(bool)
-                st = msgs.actuator_state(m, False)
-                self.pub_state.publish(st)
-                self.pub_cmd.publish(drv.command(k, names, x[col['command']], st.header))
 
     def _on_live(self, name, value):
         self.engine.every = dataclasses.replace(self.engine.every, **{COMPOSED_LIVE[name]: value})
@@ -274,7 +239,6 @@ class ComposedNode(Node):
 
 def _on_stop(node: ComposedNode):
     node.checks.shutdown()
-    node._publish_rows(node.engine.flush_windows())     # the last delay's windowed steps, decided now
 
 
 def _final_counters(node: ComposedNode):

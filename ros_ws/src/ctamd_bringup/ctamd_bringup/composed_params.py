@@ -18,8 +18,6 @@ from ctamd_driver.parameters import SCHEMA as DRIVER
 from ctamd_runtime.schema import SHARED, Param, Schema, params_file_section
 from ctamd_sim.parameters import SCHEMA as SIM
 
-from .parameters import WINDOW_PARAMS
-
 
 def section(schema: Schema, prefix: str, leave_out=()) -> Schema:
     """``schema``'s own parameters under ``<prefix>.`` (the suite-wide ones stay unprefixed, once, in
@@ -58,11 +56,7 @@ COMPOSED = Schema('composed', (
     Param('compiled_loop', True, 'run the stretches of steps with nothing to publish in the compiled multi-step '
           'loop (ctamd_bringup.composed_loop; with the default decimations every step publishes, so none)'),
     Param('actuator_every', 1, 'publish actuator/state and actuator/command (the in-memory interface, for the '
-          "bag's traces) every N steps (0 = never; windowed with actuator/state a window topic: unused)",
-          unit='steps', lo=0, hi=10 ** 9),
-    # the recorder's window parameters, applied where the messages are made: with actuator/state among
-    # window_topics, the actuator topics at full rate only in the windows (the compiled loop runs on)
-    *WINDOW_PARAMS,
+          "bag's traces) every N steps (0 = never)", unit='steps', lo=0, hi=10 ** 9),
     *(section(schema, name, out) for name, schema, out in SECTIONS),
 ))
 # composed parameter -> (section, that node's live parameter)

@@ -60,19 +60,6 @@ def window_params(every_n: int, times: str = '') -> dict:
     return {'windowed': True, 'window_every_n_events': int(every_n), 'window_times': times}
 
 
-# A windowed composed engine (a trace run): the topics it still publishes step by step, thinned to the
-# recorder's decimation outside the windows (10 ms = 200 steps), so the compiled loop runs the steps between.
-# engine/state at 1 kHz (what the driver reads of the crank between compiled stretches, and the plot's speed).
-COMPOSED_WINDOWED = {'sim.engine_state_every': 20, 'sim.joint_states_every': 200,
-                     'driver.controller_state_decimation': 200}
-
-
-def composed_params(recorder: dict) -> dict:
-    """The composed engine's parameters of a windowed recording: the recorder's windows, applied where the
-    actuator topics are made (composed_params: the same parameters), and :data:`COMPOSED_WINDOWED`."""
-    return {**recorder, **COMPOSED_WINDOWED} if recorder.get('windowed') else {}
-
-
 def add_node_params(run_params: Path, nodes: dict) -> Path:
     """Add per-node parameters (node → {key: value}) to the run's YAML, in place."""
     doc = yaml.safe_load(run_params.read_text()) or {}
@@ -100,7 +87,6 @@ def run_once(run_dir: Path, *, profile: str, method: str, topology: str | None, 
     run_params = write_run_params(params, run_dir / 'engine.yaml', method=method, topology=topology,
                                   initial_rpm=float(speed.speed(0.0)))
     add_node_params(run_params, {'recorder': recorder or {},
-                                 'composed': composed_params(recorder or {}) if composed else {},
                                  'speed_profile': {'trace_file': str(Path(trace).resolve())} if trace else {}})
     bag = run_dir / 'bag'
     nodes = suite_nodes(profile=str(trace) if trace else profile, bag_path=bag, composed=composed)

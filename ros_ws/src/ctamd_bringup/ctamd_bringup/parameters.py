@@ -16,9 +16,15 @@ from .recording import WINDOWED_TOPICS
 from .suite import RECORDED_TOPICS
 
 
-# Windowed recording (a long run): the full-rate topics only around sampled events, decimated elsewhere.
-# The recorder's and the composed engine's (which applies the same windows where the messages are made).
-WINDOW_PARAMS = (
+RECORDER = Schema('recorder', (
+    SHARED_ON_SIM_TIME,
+    Param('bag_path', '', "bag folder to create ('' = bags/run_<date-time>)"),
+    Param('topics', list(RECORDED_TOPICS), 'topics to record (relative names resolve in the node namespace; /clock is left '
+          'out: every message is stamped)'),
+    Param('flush_interval_s', 1.0, 'wall time between flushes to disk', unit='s', lo=1e-3, hi=3600.0),
+    Param('discovery_period_s', 0.05, 'wall time between looks for new publishers', unit='s', lo=1e-3, hi=60.0),
+    Param('depth', 2000, 'subscription queue depth (keeps bursts lossless)', lo=1, hi=10 ** 6),
+    # Windowed recording (a long run): the full-rate topics only around sampled events, decimated elsewhere.
     Param('windowed', False, 'record window_topics at full rate only in windows, decimated elsewhere (false: every '
           'topic at full rate)'),
     Param('window_topics', list(WINDOWED_TOPICS), "the topics windowed recording thins out; NAME@S: that topic only "
@@ -32,17 +38,6 @@ WINDOW_PARAMS = (
           unit='s', lo=0.0, hi=3600.0),
     Param('window_delay_s', 0.1, 'simulated time a message waits for the events that may window it', unit='s',
           lo=1e-4, hi=10.0),
-)
-
-RECORDER = Schema('recorder', (
-    SHARED_ON_SIM_TIME,
-    Param('bag_path', '', "bag folder to create ('' = bags/run_<date-time>)"),
-    Param('topics', list(RECORDED_TOPICS), 'topics to record (relative names resolve in the node namespace; /clock is left '
-          'out: every message is stamped)'),
-    Param('flush_interval_s', 1.0, 'wall time between flushes to disk', unit='s', lo=1e-3, hi=3600.0),
-    Param('discovery_period_s', 0.05, 'wall time between looks for new publishers', unit='s', lo=1e-3, hi=60.0),
-    Param('depth', 2000, 'subscription queue depth (keeps bursts lossless)', lo=1, hi=10 ** 6),
-    *WINDOW_PARAMS,
 ))
 
 

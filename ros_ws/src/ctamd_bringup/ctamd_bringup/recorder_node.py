@@ -41,7 +41,8 @@ from ctamd_runtime.schema import model_overrides
 
 from .bag_io import MODEL_KEY, BagWriter, suite_typestore
 from .parameters import RECORDER
-from .recording import SUBSCRIBED_AT_START, TypeGuard, WindowedTopics, suite_type, window_config
+from .recording import (SUBSCRIBED_AT_START, TypeGuard, WindowConfig, WindowedTopics,
+                        parse_window_topics, parse_windows, suite_type)
 from .stamps import STEP_STAMPED_TYPES, first_stamp_ns
 
 
@@ -105,8 +106,14 @@ class Recorder(Node):
                                f'({n_topics - len(self.pending)} subscribed, the rest on discovery)')
 
     def _windows(self, cfg) -> WindowedTopics | None:
-        wc = window_config(cfg, self.resolve_topic_name)
-        return None if wc is None else WindowedTopics(wc)
+        if not cfg['windowed']:
+            return None
+        names, periods = parse_window_topics(cfg['window_topics'])
+        return WindowedTopics(WindowConfig(
+            frozenset(self.resolve_topic_name(t) for t in names), cfg['window_every_n_events'],
+            cfg['window_pre_s'], cfg['window_post_s'], tuple(parse_windows(cfg['window_times'])),
+            cfg['decimate_period_s'], cfg['window_delay_s'],
+            tuple((self.resolve_topic_name(t), s) for t, s in periods.items())))
 
     def _store_model(self, model_file: str, overrides: dict):
         try:

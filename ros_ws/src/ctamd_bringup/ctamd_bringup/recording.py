@@ -17,8 +17,6 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
 
-import numpy as np
-
 # The suite's topics and their types, by name without the leading '/' (relative names resolve in
 # the recorder's namespace; /diagnostics and /clock are absolute).
 TOPIC_TYPES = {
@@ -229,51 +227,19 @@ class WindowedTopics:
         return out
 
     def _release(self, topic, until) -> list:
-        buf, items = self.buffers[topic], []
-        while buf and (until is None or buf[0][0] <= until):
-            items.append(buf.popleft())
-        if not items:
-            return []
-        keep = self.decide(topic, [t for t, _, _ in items])
-        return [(topic, bag_t, data) for (t, bag_t, data), k in zip(items, keep) if k]
-
-    def decide(self, topic: str, t_ns) -> np.ndarray:
-        """Keep (True) or drop each of a topic's next messages, stamped ``t_ns`` (ns, increasing, all
-        past the delay: the windows that may hold them are known) — the one rule of a windowed recording,
-        for the recorder's messages and the composed engine's steps alike."""
-        t = np.asarray(t_ns, dtype=np.int64)
-        keep = np.zeros(t.shape, bool)
-        if not t.size:
-            return keep
+        buf, out = self.buffers[topic], []
         period = self._periods.get(topic, self._period)
-        if topic not in self._periods:                 # a topic with its own period: decimated only
-            w = self.windows
-            i = np.searchsorted(np.asarray(w.starts, np.int64), t, side='right') - 1
-            keep = (i >= 0) & (t <= np.asarray(w.ends, np.int64)[np.maximum(i, 0)]) if len(w) else keep
-        n_win = int(keep.sum())
-        if period:
-            rest = np.flatnonzero(~keep)
-            slots = t[rest] // period
-            first = self.next_keep.get(topic, 0) // period       # slots from here on are open
-            prev = np.concatenate(([first - 1], slots[:-1]))
-            dec = rest[(slots >= first) & (slots != prev)]
-            keep[dec] = True
-            if dec.size:
-                self.next_keep[topic] = int((t[dec[-1]] // period + 1) * period)
-        self.horizon[topic] = int(t[-1])
-        n_keep = int(keep.sum())
-        self.stats.in_window += n_win
-        self.stats.decimated += n_keep - n_win
-        self.stats.dropped += t.size - n_keep
-        return keep
-
-
-def window_config(cfg: dict, resolve=lambda name: name) -> WindowConfig | None:
-    """The WindowConfig of a node's window parameters (:data:`ctamd_bringup.parameters.WINDOW_PARAMS`:
-    the recorder's and the composed engine's), topic names through ``resolve``; None if not ``windowed``."""
-    if not cfg['windowed']:
-        return None
-    names, periods = parse_window_topics(cfg['window_topics'])
-    return WindowConfig(frozenset(resolve(t) for t in names), cfg['window_every_n_events'], cfg['window_pre_s'],
-                        cfg['window_post_s'], tuple(parse_windows(cfg['window_times'])), cfg['decimate_period_s'],
-                        cfg['window_delay_s'], tuple((resolve(t), s) for t, s in periods.items()))
+        windowed = topic not in self._periods          # a topic with its own period: decimated only
+        while buf and (until is None or buf[0][0] <= until):
+            t, bag_t, data = buf.popleft()
+            self.horizon[topic] = t
+            if windowed and t in self.windows:
+                self.stats.in_window += 1
+                out.append((topic, bag_t, data))
+            elif period and t >= self.next_keep.get(topic, 0):
+                self.next_keep[topic] = (t // period + 1) * period
+                self.stats.decimated += 1
+                out.append((topic, bag_t, data))
+            else:
+                self.stats.dropped += 1
+        return out

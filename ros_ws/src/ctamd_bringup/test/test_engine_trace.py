@@ -64,13 +64,3 @@ def test_node_parameters_are_added_to_the_run_yaml(tmp_path):
     doc = yaml.safe_load(f.read_text())
     assert doc['recorder']['ros__parameters'] == {'depth': 10, 'windowed': True}
     assert doc['speed_profile']['ros__parameters'] == {'trace_file': '/x.csv'} and 'sim' not in doc
-
-
-def test_a_windowed_composed_engine_gets_the_recorders_windows_and_thinned_step_topics():
-    from ctamd_bringup.composed_params import COMPOSED
-    rec = engine.window_params(engine.TRACE_WINDOWS_EVERY, '1-1.5')
-    got = engine.composed_params(rec)
-    assert {k: got[k] for k in rec} == rec                      # the same windows as the recorder's
-    assert all(k in COMPOSED for k in got) and COMPOSED.resolve(got)['windowed']
-    assert got['sim.engine_state_every'] > 1 and got['driver.controller_state_decimation'] > 1
-    assert engine.composed_params(engine.window_params(0)) == {}   # not windowed: the composed defaults

@@ -29,14 +29,4 @@
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
   </participant>
-  <!-- Reliable writers send their heartbeat every 50 ms (default 3 s): a reader acknowledges on it, and
-       the composed engine waits for the acknowledgements of its burst before going on. -->
-  <data_writer profile_name="ctamd_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod>
-        <sec>0</sec>
-        <nanosec>50000000</nanosec>
-      </heartbeatPeriod>
-    </times>
-  </data_writer>
 </profiles>
