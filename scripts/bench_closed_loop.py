@@ -30,17 +30,7 @@ import time
 import numpy as np
 
 
-def _plans():
-    from ctamd_driver.plans import Plan
-    from ctamd_model import SuiteParams
-    from ctamd_testing.plans import plans_dir, solved_plan
-    out = []
-    for d in ('open', 'close'):
-        for k in ('intake', 'exhaust'):
-            p = Plan.from_arrays(**solved_plan(SuiteParams(), 6000.0, d, 'intake', cache_dir=plans_dir()))
-            p.valve_kind = k
-            out.append(p)
-    return out
+from bench_driver import _plans  # noqa: E402 - the same 6000 rpm planner plans (scripts/ is on sys.path)
 
 
 def _make(rpm, plans):
